@@ -1,0 +1,101 @@
+"""The ``forge`` command line. Thin: each command parses its options and calls the library."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import sys
+from pathlib import Path
+from typing import Callable, List, Optional, TypeVar
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from forge.errors import ForgeError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="FORGE: evolve reward programs with an LLM while policies inherit and fine-tune a skill prior.",
+    pretty_exceptions_enable=False,
+)
+console = Console(stderr=True)
+out = Console()
+T = TypeVar("T")
+
+
+@app.callback()
+def _global(
+    task_file: Optional[List[Path]] = typer.Option(
+        None, "--task-file", help="Python file that registers your own task(s); may be repeated."
+    ),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+) -> None:
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    files = list(task_file or []) + [Path(p) for p in os.environ.get("FORGE_TASK_FILES", "").split(os.pathsep) if p]
+    if files:
+        from forge.tasks import load_task_file
+
+        for path in files:
+            _guard(lambda: load_task_file(path))
+
+
+def _guard(fn: Callable[[], T]) -> T:
+    """Run ``fn``; a :class:`ForgeError` becomes one red sentence and exit status 2, not a traceback."""
+    try:
+        return fn()
+    except ForgeError as exc:
+        console.print(f"[bold red]error:[/] {exc}")
+        raise typer.Exit(2) from None
+
+
+@app.command("tasks")
+def tasks_command(as_json: bool = typer.Option(False, "--json", help="Print a JSON list instead of a table.")) -> None:
+    """List every task: env id, dimensions, episode length, embodiment, reward inputs, fitness."""
+    from forge.tasks import list_tasks
+
+    summaries = [t.summary() for t in list_tasks()]
+    if as_json:
+        out.print_json(json.dumps(summaries)) if sys.stdout.isatty() else print(json.dumps(summaries, indent=2))
+        return
+    table = Table(title="FORGE tasks")
+    for col in ("name", "env id", "obs", "act", "steps", "embodiment", "reward inputs", "fitness"):
+        table.add_column(col, overflow="fold")
+    for s in summaries:
+        table.add_row(
+            s["name"], s["env_id"], str(s["obs_dim"]), str(s["act_dim"]), str(s["max_steps"]),
+            s["embodiment"], ", ".join(s["reward_inputs"]), s["fitness"],
+        )
+    out.print(table)
+
+
+@app.command("quickstart")
+def quickstart_command() -> None:
+    """Pretrain a small cheetah prior and evolve rewards on cheetah-run (minutes on two cores)."""
+    console.print(
+        "[yellow]forge quickstart is not available yet:[/] the evolution loop has not landed in this build. "
+        "Try `forge tasks` meanwhile."
+    )
+    raise typer.Exit(1)
+
+
+COMMAND_MODULES: tuple[str, ...] = ()
+"""Modules that add commands to ``app``; each defines ``register(app)``."""
+
+
+def _load_commands() -> None:
+    from importlib import import_module
+
+    for module in COMMAND_MODULES:
+        import_module(module).register(app)
+
+
+def main() -> None:
+    _load_commands()
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,15 @@
+"""Errors a user can cause. Each carries one sentence that names the fix; the CLI prints it without a traceback."""
+
+from __future__ import annotations
+
+
+class ForgeError(Exception):
+    """Base class for every error FORGE raises on purpose (bad input, missing file, unknown name)."""
+
+
+class ConfigError(ForgeError):
+    """A configuration value, file or override is invalid."""
+
+
+class UnknownTaskError(ForgeError):
+    """A task name that is neither built in nor registered."""
