@@ -81,15 +81,28 @@ def quickstart_command() -> None:
     raise typer.Exit(1)
 
 
-COMMAND_MODULES: tuple[str, ...] = ()
-"""Modules that add commands to ``app``; each defines ``register(app)``."""
+COMMAND_MODULES: tuple[str, ...] = (
+    "forge.rewards.commands",
+    "forge.designers.commands",
+    "forge.prior.commands",
+    "forge.adapt.commands",
+    "forge.evolution.commands",
+    "forge.report.commands",
+)
+"""Modules that add commands to ``app``; each defines ``register(app: typer.Typer)``."""
 
 
 def _load_commands() -> None:
     from importlib import import_module
 
     for module in COMMAND_MODULES:
-        import_module(module).register(app)
+        try:
+            mod = import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name == module:  # that part is not installed in this build
+                continue
+            raise
+        mod.register(app)
 
 
 def main() -> None:
