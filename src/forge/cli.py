@@ -92,6 +92,18 @@ COMMAND_MODULES: tuple[str, ...] = (
 """Modules that add commands to ``app``; each defines ``register(app: typer.Typer)``."""
 
 
+_loaded = False
+
+
+def build_app() -> typer.Typer:
+    """The full ``forge`` app with every package's commands (what tests drive with ``CliRunner``)."""
+    global _loaded
+    if not _loaded:
+        _load_commands()
+        _loaded = True
+    return app
+
+
 def _load_commands() -> None:
     from importlib import import_module
 
@@ -106,8 +118,7 @@ def _load_commands() -> None:
 
 
 def main() -> None:
-    _load_commands()
-    app()
+    build_app()()
 
 
 if __name__ == "__main__":
