@@ -111,7 +111,7 @@ def _load_commands() -> None:
         try:
             mod = import_module(module)
         except ModuleNotFoundError as exc:
-            if exc.name == module:  # that part is not installed in this build
+            if exc.name and module.startswith(exc.name):  # that part is not in this build
                 continue
             raise
         mod.register(app)
