@@ -1,0 +1,95 @@
+"""Downstream adaptation settings, with presets for these small CPU machines and for the paper's scale."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from forge.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class AdaptConfig:
+    """Settings for fine-tuning one candidate (FORGE learner) or training SB3 SAC (baselines).
+
+    ``offline_fraction`` is the share of each minibatch drawn from the relabeled prior buffer. The
+    paper uses 0.5; on a small CPU-scale buffer that is mostly "standing still" a lower share learns
+    faster, which is why it is a setting (see ``benchmarks/RESULTS.md`` for the measurement).
+    """
+
+    # FORGE fine-tuning
+    batch_size: int = 256
+    lr: float = 3e-4
+    gamma: float = 0.98
+    tau: float = 0.01
+    noise_std: float = 0.2
+    noise_clip: float = 0.3
+    actor_delay: int = 2
+    offline_fraction: float = 0.5
+    relabel_size: int = 100_000
+    residual_critic: bool = True
+    residual_weight: float = 1.0
+    refit_every: int = 1000
+    ridge: float = 1e-6
+    online_capacity: int = 1_000_000
+    # SB3 SAC baselines (REvolve-auto, inherit-only)
+    sac_lr: float = 3e-4
+    sac_batch_size: int = 256
+    sac_gamma: float = 0.99
+    sac_tau: float = 0.005
+    sac_hidden: int = 256
+    sac_learning_starts: int = 5000
+    sac_chunk: int = 5000
+    # evaluation and runtime
+    eval_episodes: int | None = None  # None: the task's own number
+    eval_seed: int = 10_000
+    device: str = "auto"
+    torch_threads: int | None = None
+    progress: bool = False
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.offline_fraction <= 1.0:
+            raise ConfigError(f"offline_fraction must be in [0, 1], got {self.offline_fraction}")
+        for name in ("batch_size", "relabel_size", "refit_every", "actor_delay", "sac_batch_size", "sac_chunk"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):
+            raise ConfigError(f"device must be auto, cpu or cuda[:N], got {self.device!r}")
+
+    @classmethod
+    def preset(cls, name: str = "cpu", **overrides: Any) -> "AdaptConfig":
+        if name not in PRESETS:
+            raise ConfigError(f"unknown adapt preset {name!r}; choose one of {', '.join(PRESETS)}")
+        try:
+            return dataclasses.replace(PRESETS[name], **overrides)
+        except TypeError as exc:
+            raise ConfigError(f"unknown adapt setting: {exc}") from None
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "AdaptConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"unknown adapt setting(s) {unknown}; known: {sorted(known)}")
+        return cls(**data)
+
+
+PRESETS: dict[str, AdaptConfig] = {
+    # Measured on a 2-core machine: online-heavy batches learn faster from a small RND buffer.
+    "cpu": AdaptConfig(offline_fraction=0.25, relabel_size=100_000),
+    "paper": AdaptConfig(lr=1e-4, batch_size=1024, offline_fraction=0.5),
+}
+
+
+def resolve_device(device: str) -> str:
+    import torch
+
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError("device 'cuda' was requested but torch sees no GPU; use --set device=cpu")
+    return device

@@ -1,0 +1,331 @@
+"""Inherited fine-tuning of the skill-conditioned actor and successor features under one reward.
+
+The loop (DESIGN §7): relabel a subset of the prior buffer with the candidate reward, infer z* in
+closed form, then interact online with mu(s, z_hat) + noise. Each update trains psi by TD on the frozen
+features phi~(s') (twin ensemble, the target twin chosen by the smaller value), a scalar residual
+critic on r - phi~(s')^T z* (the part of the reward the features cannot express), and, every
+``actor_delay`` steps, the actor by deterministic policy gradient on min_k [psi_k^T z* + Q_res,k].
+z* is re-fitted every ``refit_every`` steps on offline + online rows, reusing the cached Gram matrix.
+
+Speed matters here (DESIGN §12): the online buffer is preallocated torch storage written in place,
+features of new observations are computed once at insertion, the twin critics are one batched
+ensemble call, and losses are accumulated as tensors and read only when metrics are logged.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from forge.adapt.checkpoint import Checkpoint
+from forge.adapt.config import AdaptConfig
+from forge.adapt.reward_env import CandidateReward
+from forge.adapt.skill import SkillFit, fit_skill, refit_skill
+from forge.errors import ForgeError
+from forge.tasks import TaskSpec
+
+SF_KIND = "forge-sf"
+
+
+class ActionScale:
+    """Maps the actor's [-1, 1] output to the env's action box and back."""
+
+    def __init__(self, space: gym.spaces.Box):
+        self.low = np.asarray(space.low, dtype=np.float32)
+        self.high = np.asarray(space.high, dtype=np.float32)
+        self.center = (self.high + self.low) / 2
+        self.half = (self.high - self.low) / 2
+
+    def to_env(self, a: np.ndarray) -> np.ndarray:
+        return self.center + self.half * a
+
+    def from_env(self, a: np.ndarray) -> np.ndarray:
+        return (np.asarray(a, dtype=np.float32) - self.center) / self.half
+
+
+@dataclass
+class OfflineData:
+    """The relabeled subset of the prior buffer, as device tensors."""
+
+    obs: torch.Tensor
+    action: torch.Tensor
+    next_obs: torch.Tensor
+    phi_next: torch.Tensor
+    reward: torch.Tensor
+    not_done: torch.Tensor
+
+    def __len__(self) -> int:
+        return int(self.obs.shape[0])
+
+
+@dataclass
+class FineTuneResult:
+    actor: torch.nn.Module
+    sf: torch.nn.Module
+    fit: SkillFit
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+
+def relabel_prior(prior: Any, reward: CandidateReward, size: int, seed: int, device: str) -> OfflineData:
+    """Relabel ``size`` random transitions of the prior buffer (all of them if it is smaller)."""
+    buffer = prior.buffer
+    n = len(buffer)
+    if n == 0:
+        raise ForgeError("the prior's buffer is empty; pretrain it again with explore steps > 0")
+    rng = np.random.default_rng(seed)
+    idx = np.sort(rng.choice(n, size=size, replace=False)) if size < n else np.arange(n)
+    rewards, _ = reward.batch_reward(buffer.reward_inputs(idx))
+    as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32, device=device)  # noqa: E731
+    next_obs = as_t(buffer.next_observations[idx])
+    with torch.no_grad():
+        phi_next = _features_in_chunks(prior, next_obs)
+    return OfflineData(
+        obs=as_t(buffer.observations[idx]),
+        action=as_t(buffer.actions[idx]),
+        next_obs=next_obs,
+        phi_next=phi_next,
+        reward=as_t(rewards).reshape(-1),
+        not_done=1.0 - as_t(buffer.terminated[idx]).reshape(-1),
+    )
+
+
+def _features_in_chunks(prior: Any, obs: torch.Tensor, chunk: int = 16384) -> torch.Tensor:
+    return torch.cat([prior.features(obs[i : i + chunk]) for i in range(0, obs.shape[0], chunk)])
+
+
+class OnlineBuffer:
+    """Preallocated ring buffer written in place, one row per env step."""
+
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int, feat_dim: int, device: str):
+        z = lambda *s: torch.zeros(*s, dtype=torch.float32, device=device)  # noqa: E731
+        self.obs, self.next_obs = z(capacity, obs_dim), z(capacity, obs_dim)
+        self.action, self.phi_next = z(capacity, act_dim), z(capacity, feat_dim)
+        self.reward, self.not_done = z(capacity), z(capacity)
+        self.capacity, self.size, self.pos = capacity, 0, 0
+
+    def add(self, obs, action, next_obs, phi_next, reward: float, terminated: bool) -> int:
+        i = self.pos
+        self.obs[i].copy_(obs)
+        self.action[i].copy_(action)
+        self.next_obs[i].copy_(next_obs)
+        self.phi_next[i].copy_(phi_next)
+        self.reward[i] = reward
+        self.not_done[i] = 0.0 if terminated else 1.0
+        self.pos = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+        return i
+
+
+def _polyak(target: torch.nn.Module, source: torch.nn.Module, tau: float) -> None:
+    with torch.no_grad():
+        torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
+
+
+class SFFineTuner:
+    """Fine-tunes an (inherited) actor and successor-feature ensemble under one candidate reward."""
+
+    def __init__(
+        self,
+        prior: Any,
+        task: TaskSpec,
+        reward: CandidateReward,
+        config: AdaptConfig,
+        *,
+        init: Checkpoint | None = None,
+        seed: int = 0,
+        device: str = "cpu",
+    ):
+        self.prior, self.task, self.reward, self.cfg, self.seed, self.device = prior, task, reward, config, seed, device
+        torch.manual_seed(seed)
+        self.actor = copy.deepcopy(prior.actor).to(device)
+        self.sf = copy.deepcopy(prior.sf).to(device)
+        if init is not None:
+            load_sf_weights(self.actor, self.sf, init)
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.sf_target = copy.deepcopy(self.sf).requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.lr)
+        self.sf_opt = torch.optim.Adam(self.sf.parameters(), lr=config.lr)
+        self.offline = relabel_prior(prior, reward, config.relabel_size, seed, device)
+        self.fit = fit_skill(self.offline.phi_next, self.offline.reward, config.ridge)
+        self.initial_fit = self.fit.to_dict()
+        self.d = int(self.offline.phi_next.shape[1])
+        self.n_off = int(round(config.batch_size * config.offline_fraction)) if len(self.offline) else 0
+        self.n_on = config.batch_size - self.n_off
+        self.updates = 0
+
+    # ------------------------------------------------------------------ acting
+
+    def act(self, obs: torch.Tensor, noise: bool) -> torch.Tensor:
+        with torch.no_grad():
+            a = self.actor(obs[None], self.fit.z_hat[None])[0]
+            if noise:
+                a = (a + self.cfg.noise_std * torch.randn_like(a)).clamp_(-1.0, 1.0)
+        return a
+
+    def policy(self) -> Callable[[np.ndarray], np.ndarray]:
+        """The deterministic policy in env action units (what evaluation runs)."""
+        scale = ActionScale(self.task.make_env().action_space)
+        actor, z_hat, device = self.actor, self.fit.z_hat, self.device
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            with torch.no_grad():
+                o = torch.as_tensor(obs, dtype=torch.float32, device=device)[None]
+                return scale.to_env(actor(o, z_hat[None])[0].cpu().numpy())
+
+        return act
+
+    # ------------------------------------------------------------------ learning
+
+    def _batch(self, online: OnlineBuffer):
+        idx_on = torch.randint(0, online.size, (self.n_on,), device=self.device)
+        parts = [(online.obs, online.action, online.next_obs, online.phi_next, online.reward, online.not_done, idx_on)]
+        if self.n_off:
+            off = self.offline
+            idx_off = torch.randint(0, len(off), (self.n_off,), device=self.device)
+            parts.append((off.obs, off.action, off.next_obs, off.phi_next, off.reward, off.not_done, idx_off))
+        cols = [torch.cat([p[k].index_select(0, p[6]) for p in parts]) for k in range(6)]
+        return cols
+
+    def update(self, online: OnlineBuffer, stats: torch.Tensor) -> None:
+        cfg, d = self.cfg, self.d
+        obs, action, next_obs, phi_next, reward, not_done = self._batch(online)
+        z, z_hat = self.fit.z, self.fit.z_hat.expand(obs.shape[0], d)
+        with torch.no_grad():
+            noise = (torch.randn_like(action) * cfg.noise_std).clamp_(-cfg.noise_clip, cfg.noise_clip)
+            next_action = (self.actor_target(next_obs, z_hat) + noise).clamp_(-1.0, 1.0)
+            out_t = self.sf_target(next_obs, next_action, z_hat)  # (2, B, d + 1)
+            q_t = out_t[..., :d] @ z
+            if cfg.residual_critic:
+                q_t = q_t + out_t[..., d]
+            pick = q_t.argmin(0).view(1, -1, 1).expand(1, -1, d + 1)
+            chosen = out_t.gather(0, pick)[0]
+            discount = cfg.gamma * not_done
+            target_psi = phi_next + discount[:, None] * chosen[:, :d]
+            target_res = (reward - phi_next @ z) + discount * chosen[:, d]
+        out = self.sf(obs, action, z_hat)
+        psi_loss = (out[..., :d] - target_psi).pow(2).sum(-1).mean()
+        loss = psi_loss
+        if cfg.residual_critic:
+            res_loss = (out[..., d] - target_res).pow(2).mean()
+            loss = loss + cfg.residual_weight * res_loss
+            stats[1] += res_loss.detach()
+        self.sf_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.sf_opt.step()
+        stats[0] += psi_loss.detach()
+
+        self.updates += 1
+        if self.updates % cfg.actor_delay == 0:
+            self.sf.requires_grad_(False)
+            a = self.actor(obs, z_hat)
+            out_a = self.sf(obs, a, z_hat)
+            q = out_a[..., :d] @ z
+            if cfg.residual_critic:
+                q = q + out_a[..., d]
+            actor_loss = -q.min(0).values.mean()
+            self.actor_opt.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            self.actor_opt.step()
+            self.sf.requires_grad_(True)
+            stats[2] += actor_loss.detach()
+            stats[3] += 1
+            _polyak(self.actor_target, self.actor, cfg.tau)
+        _polyak(self.sf_target, self.sf, cfg.tau)
+
+    def refit(self, online: OnlineBuffer, start: int, stop: int) -> None:
+        if stop > start:
+            self.fit = refit_skill(self.fit, online.phi_next[start:stop], online.reward[start:stop], self.cfg.ridge)
+
+    # ------------------------------------------------------------------ the loop
+
+    def train(self, budget: int, progress: Callable[[int], None] | None = None) -> FineTuneResult:
+        cfg, device, task = self.cfg, self.device, self.task
+        env = task.make_env()
+        scale = ActionScale(env.action_space)
+        online = OnlineBuffer(min(budget, cfg.online_capacity), task.obs_dim, task.act_dim, self.d, device)
+        learning_starts = min(cfg.batch_size, max(budget // 10, 1))
+        stats = torch.zeros(4, device=device)  # psi loss, residual loss, actor loss, actor updates
+        episodes: list[dict[str, float]] = []
+        curve: list[dict[str, float]] = []
+        fits: list[dict[str, float]] = [dict(self.initial_fit, env_steps=0)]
+        obs_np, _ = env.reset(seed=self.seed)
+        obs = torch.as_tensor(obs_np, dtype=torch.float32, device=device)
+        ep_return, ep_len, last_fit = 0.0, 0, 0
+        start, window_start, window_updates = time.perf_counter(), time.perf_counter(), 0
+        for step in range(1, budget + 1):
+            a = self.act(obs, noise=True)
+            env_action = scale.to_env(a.cpu().numpy())
+            next_np, _, terminated, truncated, info = env.step(env_action)
+            r, _ = self.reward.step_reward(env, next_np, env_action, info)
+            next_obs = torch.as_tensor(next_np, dtype=torch.float32, device=device)
+            with torch.no_grad():
+                phi_next = self.prior.features(next_obs[None])[0]
+            online.add(obs, a, next_obs, phi_next, r, terminated)
+            ep_return += r
+            ep_len += 1
+            if terminated or truncated:
+                self.reward.end_episode()
+                episodes.append({"env_steps": step, "return": ep_return, "length": ep_len})
+                next_np, _ = env.reset()
+                next_obs = torch.as_tensor(next_np, dtype=torch.float32, device=device)
+                ep_return, ep_len = 0.0, 0
+            obs = next_obs
+            if step >= learning_starts:
+                self.update(online, stats)
+                window_updates += 1
+            if step % cfg.refit_every == 0 and online.size == online.pos:  # ring not wrapped yet
+                self.refit(online, last_fit, online.size)
+                last_fit = online.size
+                fits.append(dict(self.fit.to_dict(), env_steps=step))
+            if step % 1000 == 0 or step == budget:
+                values = stats.tolist()
+                now = time.perf_counter()
+                curve.append({
+                    "env_steps": step,
+                    "psi_loss": values[0] / max(window_updates, 1),
+                    "residual_loss": values[1] / max(window_updates, 1),
+                    "actor_loss": values[2] / max(values[3], 1),
+                    "steps_per_s": 1000 / max(now - window_start, 1e-9) if step % 1000 == 0 else None,
+                })
+                stats.zero_()
+                window_start, window_updates = now, 0
+            if progress is not None:
+                progress(1)
+        if ep_len:
+            self.reward.end_episode()
+        env.close()
+        wall = time.perf_counter() - start
+        metrics = {
+            "learner": SF_KIND,
+            "episodes": episodes,
+            "curve": curve,
+            "skill_fits": fits,
+            "env_steps": budget,
+            "updates": self.updates,
+            "wall_time_s": wall,
+            "steps_per_s": budget / max(wall, 1e-9),
+            "offline_rows": len(self.offline),
+            "offline_per_batch": self.n_off,
+        }
+        return FineTuneResult(actor=self.actor, sf=self.sf, fit=self.fit, metrics=metrics)
+
+
+def sf_checkpoint(actor: torch.nn.Module, sf: torch.nn.Module, fit: SkillFit, meta: dict[str, Any]) -> Checkpoint:
+    tensors = {f"actor.{k}": v for k, v in actor.state_dict().items()}
+    tensors.update({f"sf.{k}": v for k, v in sf.state_dict().items()})
+    tensors["z"] = fit.z.detach()
+    tensors["z_hat"] = fit.z_hat.detach()
+    return Checkpoint(kind=SF_KIND, tensors=tensors, meta=dict(meta))
+
+
+def load_sf_weights(actor: torch.nn.Module, sf: torch.nn.Module, checkpoint: Checkpoint) -> None:
+    if checkpoint.kind != SF_KIND:
+        raise ForgeError(f"FORGE fine-tuning continues {SF_KIND!r} checkpoints, but the parent is {checkpoint.kind!r}")
+    actor.load_state_dict({k[6:]: v for k, v in checkpoint.tensors.items() if k.startswith("actor.")})
+    sf.load_state_dict({k[3:]: v for k, v in checkpoint.tensors.items() if k.startswith("sf.")})

@@ -1,0 +1,75 @@
+"""Closed-form skill inference: which skill z makes phi~(s')^T z best match a reward?
+
+z* = argmin ||Phi z - r||^2 + lambda ||z||^2 over a relabeled subset of the prior's buffer. The actor
+and successor features are conditioned on the direction z_hat = sqrt(d) z*/||z*|| (the sphere they were
+pretrained on), while values use the unnormalised z* so they stay in reward units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+
+@dataclass
+class SkillFit:
+    z: torch.Tensor  # (d,) unnormalised least-squares solution
+    z_hat: torch.Tensor  # (d,) sqrt(d) * z / ||z||
+    r2: float  # fraction of reward variance the linear fit explains
+    gram: torch.Tensor  # Phi^T Phi (d, d), kept so online rows can be added without refitting from scratch
+    moment: torch.Tensor  # Phi^T r (d,)
+    count: int
+
+    def to_dict(self) -> dict:
+        return {"r2": self.r2, "z_norm": float(self.z.norm()), "rows": self.count}
+
+
+def normalize_skill(z: torch.Tensor) -> torch.Tensor:
+    d = z.shape[-1]
+    norm = z.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+    return np.sqrt(d) * z / norm
+
+
+def solve_skill(gram: torch.Tensor, moment: torch.Tensor, count: int, ridge: float) -> torch.Tensor:
+    """Ridge solution from sufficient statistics; the ridge is relative to the mean feature energy."""
+    d = gram.shape[0]
+    scale = float(torch.trace(gram)) / max(d, 1)
+    reg = ridge * max(scale, 1e-12) * torch.eye(d, dtype=gram.dtype, device=gram.device)
+    return torch.linalg.solve(gram + reg, moment)
+
+
+def fit_skill(features: torch.Tensor, rewards: torch.Tensor, ridge: float = 1e-6) -> SkillFit:
+    """Least-squares skill for ``rewards`` (N,) on ``features`` (N, d), in float64 for a stable solve."""
+    phi = features.to(torch.float64)
+    r = rewards.to(torch.float64).reshape(-1)
+    if phi.shape[0] != r.shape[0]:
+        raise ValueError(f"{phi.shape[0]} feature rows but {r.shape[0]} rewards")
+    gram = phi.T @ phi
+    moment = phi.T @ r
+    z = solve_skill(gram, moment, phi.shape[0], ridge)
+    return _finish(z, gram, moment, phi.shape[0], explained_r2(phi, r, z), features.dtype)
+
+
+def refit_skill(fit: SkillFit, extra_features: torch.Tensor, extra_rewards: torch.Tensor, ridge: float) -> SkillFit:
+    """Add rows (e.g. online transitions since the last fit) and re-solve, reusing the cached Gram matrix."""
+    phi = extra_features.to(torch.float64)
+    r = extra_rewards.to(torch.float64).reshape(-1)
+    gram = fit.gram + phi.T @ phi
+    moment = fit.moment + phi.T @ r
+    count = fit.count + phi.shape[0]
+    z = solve_skill(gram, moment, count, ridge)
+    r2 = explained_r2(phi, r, z) if phi.shape[0] > 1 else fit.r2
+    return _finish(z, gram, moment, count, r2, extra_features.dtype)
+
+
+def explained_r2(phi: torch.Tensor, r: torch.Tensor, z: torch.Tensor) -> float:
+    residual = r - phi @ z
+    var = float(((r - r.mean()) ** 2).sum())
+    return 1.0 - float((residual**2).sum()) / var if var > 0 else 0.0
+
+
+def _finish(z, gram, moment, count, r2, dtype) -> SkillFit:
+    z32 = z.to(dtype)
+    return SkillFit(z=z32, z_hat=normalize_skill(z32), r2=float(r2), gram=gram, moment=moment, count=int(count))

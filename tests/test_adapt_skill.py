@@ -1,0 +1,45 @@
+"""Closed-form skill inference recovers a known skill and reports how well the reward is explained."""
+
+import numpy as np
+import pytest
+import torch
+
+from forge.adapt.skill import fit_skill, normalize_skill, refit_skill
+
+
+def _features(n=5000, d=50, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn(n, d, generator=g), g
+
+
+def test_least_squares_recovers_a_known_skill():
+    phi, g = _features()
+    z_true = torch.randn(50, generator=g)
+    r = phi @ z_true + 0.1 * torch.randn(phi.shape[0], generator=g)
+    fit = fit_skill(phi, r)
+    cos = torch.nn.functional.cosine_similarity(fit.z, z_true, dim=0)
+    assert cos > 0.99
+    assert fit.r2 > 0.99
+    assert fit.z_hat.norm() == pytest.approx(np.sqrt(50), rel=1e-5)
+
+
+def test_unexplainable_reward_has_low_r2():
+    phi, g = _features()
+    r = torch.randn(phi.shape[0], generator=g)  # independent of the features
+    assert fit_skill(phi, r).r2 < 0.05
+
+
+def test_refit_equals_a_fit_on_all_rows():
+    phi, g = _features(n=3000)
+    z_true = torch.randn(50, generator=g)
+    r = phi @ z_true + torch.randn(3000, generator=g)
+    first = fit_skill(phi[:1000], r[:1000])
+    both = refit_skill(first, phi[1000:], r[1000:], ridge=1e-6)
+    direct = fit_skill(phi, r)
+    assert torch.allclose(both.z, direct.z, atol=1e-5)
+    assert both.count == 3000
+
+
+def test_normalize_keeps_direction_on_the_sqrt_d_sphere():
+    z = torch.tensor([3.0, 4.0])
+    assert torch.allclose(normalize_skill(z), torch.tensor([0.6, 0.8]) * np.sqrt(2))
