@@ -43,3 +43,13 @@ def test_refit_equals_a_fit_on_all_rows():
 def test_normalize_keeps_direction_on_the_sqrt_d_sphere():
     z = torch.tensor([3.0, 4.0])
     assert torch.allclose(normalize_skill(z), torch.tensor([0.6, 0.8]) * np.sqrt(2))
+
+
+def test_r2_from_sufficient_statistics_matches_a_direct_computation():
+    phi, g = _features(n=2000, d=10)
+    r = phi[:, 0] * 2.0 + torch.randn(2000, generator=g)
+    fit = refit_skill(fit_skill(phi[:500], r[:500]), phi[500:], r[500:], ridge=1e-6)
+    residual = r.double() - phi.double() @ fit.z.double()
+    direct = 1 - float((residual**2).sum()) / float(((r.double() - r.double().mean()) ** 2).sum())
+    assert fit.r2 == pytest.approx(direct, abs=1e-4)
+    assert 0.7 < fit.r2 < 0.9  # signal variance 4, noise variance 1 -> R^2 = 0.8

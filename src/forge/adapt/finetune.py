@@ -72,14 +72,24 @@ class FineTuneResult:
     metrics: dict[str, Any] = field(default_factory=dict)
 
 
-def relabel_prior(prior: Any, reward: CandidateReward, size: int, seed: int, device: str) -> OfflineData:
-    """Relabel ``size`` random transitions of the prior buffer (all of them if it is smaller)."""
+def relabel_prior(
+    prior: Any, reward: CandidateReward, size: int, seed: int, device: str, scale: "ActionScale"
+) -> OfflineData:
+    """Relabel ``size`` random transitions of the prior buffer (all usable ones if there are fewer).
+
+    Rows whose stored reward inputs are incomplete (expert data without simulator state) are left
+    out, so every offline reward comes from the same inputs an online step would give. Buffer actions
+    are in env units; the actor and psi work in [-1, 1], so they are rescaled here once.
+    """
     buffer = prior.buffer
-    n = len(buffer)
-    if n == 0:
-        raise ForgeError("the prior's buffer is empty; pretrain it again with explore steps > 0")
+    usable = np.flatnonzero(buffer.complete_mask(reward.program.arg_names))
+    if usable.size == 0:
+        raise ForgeError(
+            "no transition in the prior's buffer has every input this reward reads; "
+            "pretrain with a buffer that stores them (RND exploration does)"
+        )
     rng = np.random.default_rng(seed)
-    idx = np.sort(rng.choice(n, size=size, replace=False)) if size < n else np.arange(n)
+    idx = np.sort(rng.choice(usable, size=size, replace=False)) if size < usable.size else usable
     rewards, _ = reward.batch_reward(buffer.reward_inputs(idx))
     as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32, device=device)  # noqa: E731
     next_obs = as_t(buffer.next_observations[idx])
@@ -87,7 +97,7 @@ def relabel_prior(prior: Any, reward: CandidateReward, size: int, seed: int, dev
         phi_next = _features_in_chunks(prior, next_obs)
     return OfflineData(
         obs=as_t(buffer.observations[idx]),
-        action=as_t(buffer.actions[idx]),
+        action=as_t(scale.from_env(buffer.actions[idx])).clamp_(-1.0, 1.0),
         next_obs=next_obs,
         phi_next=phi_next,
         reward=as_t(rewards).reshape(-1),
@@ -151,7 +161,10 @@ class SFFineTuner:
         self.sf_target = copy.deepcopy(self.sf).requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.lr)
         self.sf_opt = torch.optim.Adam(self.sf.parameters(), lr=config.lr)
-        self.offline = relabel_prior(prior, reward, config.relabel_size, seed, device)
+        env = task.make_env()
+        self.scale = ActionScale(env.action_space)
+        env.close()
+        self.offline = relabel_prior(prior, reward, config.relabel_size, seed, device, self.scale)
         self.fit = fit_skill(self.offline.phi_next, self.offline.reward, config.ridge)
         self.initial_fit = self.fit.to_dict()
         self.d = int(self.offline.phi_next.shape[1])
@@ -170,15 +183,9 @@ class SFFineTuner:
 
     def policy(self) -> Callable[[np.ndarray], np.ndarray]:
         """The deterministic policy in env action units (what evaluation runs)."""
-        scale = ActionScale(self.task.make_env().action_space)
-        actor, z_hat, device = self.actor, self.fit.z_hat, self.device
+        from forge.adapt.policy import skill_policy
 
-        def act(obs: np.ndarray) -> np.ndarray:
-            with torch.no_grad():
-                o = torch.as_tensor(obs, dtype=torch.float32, device=device)[None]
-                return scale.to_env(actor(o, z_hat[None])[0].cpu().numpy())
-
-        return act
+        return skill_policy(self.actor, self.fit.z_hat, self.task, self.device)
 
     # ------------------------------------------------------------------ learning
 
@@ -208,6 +215,8 @@ class SFFineTuner:
             discount = cfg.gamma * not_done
             target_psi = phi_next + discount[:, None] * chosen[:, :d]
             target_res = (reward - phi_next @ z) + discount * chosen[:, d]
+            # TD error of the value the actor follows, always against the true reward r
+            q_target = reward + discount * (chosen[:, :d] @ z + (chosen[:, d] if cfg.residual_critic else 0.0))
         out = self.sf(obs, action, z_hat)
         psi_loss = (out[..., :d] - target_psi).pow(2).sum(-1).mean()
         loss = psi_loss
@@ -219,6 +228,9 @@ class SFFineTuner:
         loss.backward()
         self.sf_opt.step()
         stats[0] += psi_loss.detach()
+        with torch.no_grad():
+            q_pred = out[..., :d] @ z + (out[..., d] if cfg.residual_critic else 0.0)
+            stats[4] += (q_pred - q_target).pow(2).mean()
 
         self.updates += 1
         if self.updates % cfg.actor_delay == 0:
@@ -247,10 +259,10 @@ class SFFineTuner:
     def train(self, budget: int, progress: Callable[[int], None] | None = None) -> FineTuneResult:
         cfg, device, task = self.cfg, self.device, self.task
         env = task.make_env()
-        scale = ActionScale(env.action_space)
+        scale = self.scale
         online = OnlineBuffer(min(budget, cfg.online_capacity), task.obs_dim, task.act_dim, self.d, device)
         learning_starts = min(cfg.batch_size, max(budget // 10, 1))
-        stats = torch.zeros(4, device=device)  # psi loss, residual loss, actor loss, actor updates
+        stats = torch.zeros(5, device=device)  # psi loss, residual loss, actor loss, actor updates, Q TD error
         episodes: list[dict[str, float]] = []
         curve: list[dict[str, float]] = []
         fits: list[dict[str, float]] = [dict(self.initial_fit, env_steps=0)]
@@ -291,6 +303,7 @@ class SFFineTuner:
                     "psi_loss": values[0] / max(window_updates, 1),
                     "residual_loss": values[1] / max(window_updates, 1),
                     "actor_loss": values[2] / max(values[3], 1),
+                    "q_td_error": values[4] / max(window_updates, 1),
                     "steps_per_s": 1000 / max(now - window_start, 1e-9) if step % 1000 == 0 else None,
                 })
                 stats.zero_()

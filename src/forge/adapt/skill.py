@@ -21,6 +21,8 @@ class SkillFit:
     gram: torch.Tensor  # Phi^T Phi (d, d), kept so online rows can be added without refitting from scratch
     moment: torch.Tensor  # Phi^T r (d,)
     count: int
+    r_sum: float = 0.0  # sum of r and of r^2: with gram and moment, the exact R^2 over every row so far
+    r_sq_sum: float = 0.0
 
     def to_dict(self) -> dict:
         return {"r2": self.r2, "z_norm": float(self.z.norm()), "rows": self.count}
@@ -42,34 +44,38 @@ def solve_skill(gram: torch.Tensor, moment: torch.Tensor, count: int, ridge: flo
 
 def fit_skill(features: torch.Tensor, rewards: torch.Tensor, ridge: float = 1e-6) -> SkillFit:
     """Least-squares skill for ``rewards`` (N,) on ``features`` (N, d), in float64 for a stable solve."""
-    phi = features.to(torch.float64)
-    r = rewards.to(torch.float64).reshape(-1)
-    if phi.shape[0] != r.shape[0]:
-        raise ValueError(f"{phi.shape[0]} feature rows but {r.shape[0]} rewards")
-    gram = phi.T @ phi
-    moment = phi.T @ r
-    z = solve_skill(gram, moment, phi.shape[0], ridge)
-    return _finish(z, gram, moment, phi.shape[0], explained_r2(phi, r, z), features.dtype)
+    phi, r = _as64(features, rewards)
+    empty = SkillFit(
+        z=torch.zeros(phi.shape[1], dtype=features.dtype, device=features.device),
+        z_hat=torch.zeros(phi.shape[1], dtype=features.dtype, device=features.device),
+        r2=0.0,
+        gram=torch.zeros(phi.shape[1], phi.shape[1], dtype=torch.float64, device=phi.device),
+        moment=torch.zeros(phi.shape[1], dtype=torch.float64, device=phi.device),
+        count=0,
+    )
+    return refit_skill(empty, features, rewards, ridge)
 
 
 def refit_skill(fit: SkillFit, extra_features: torch.Tensor, extra_rewards: torch.Tensor, ridge: float) -> SkillFit:
     """Add rows (e.g. online transitions since the last fit) and re-solve, reusing the cached Gram matrix."""
-    phi = extra_features.to(torch.float64)
-    r = extra_rewards.to(torch.float64).reshape(-1)
+    phi, r = _as64(extra_features, extra_rewards)
     gram = fit.gram + phi.T @ phi
     moment = fit.moment + phi.T @ r
     count = fit.count + phi.shape[0]
+    r_sum = fit.r_sum + float(r.sum())
+    r_sq_sum = fit.r_sq_sum + float((r * r).sum())
     z = solve_skill(gram, moment, count, ridge)
-    r2 = explained_r2(phi, r, z) if phi.shape[0] > 1 else fit.r2
-    return _finish(z, gram, moment, count, r2, extra_features.dtype)
+    sse = r_sq_sum - 2.0 * float(z @ moment) + float(z @ gram @ z)
+    sst = r_sq_sum - r_sum**2 / max(count, 1)
+    r2 = 1.0 - sse / sst if sst > 1e-12 else 0.0
+    z32 = z.to(extra_features.dtype)
+    return SkillFit(z=z32, z_hat=normalize_skill(z32), r2=float(r2), gram=gram, moment=moment, count=int(count),
+                    r_sum=r_sum, r_sq_sum=r_sq_sum)
 
 
-def explained_r2(phi: torch.Tensor, r: torch.Tensor, z: torch.Tensor) -> float:
-    residual = r - phi @ z
-    var = float(((r - r.mean()) ** 2).sum())
-    return 1.0 - float((residual**2).sum()) / var if var > 0 else 0.0
-
-
-def _finish(z, gram, moment, count, r2, dtype) -> SkillFit:
-    z32 = z.to(dtype)
-    return SkillFit(z=z32, z_hat=normalize_skill(z32), r2=float(r2), gram=gram, moment=moment, count=int(count))
+def _as64(features: torch.Tensor, rewards: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    phi = features.to(torch.float64)
+    r = rewards.to(torch.float64).reshape(-1)
+    if phi.shape[0] != r.shape[0]:
+        raise ValueError(f"{phi.shape[0]} feature rows but {r.shape[0]} rewards")
+    return phi, r

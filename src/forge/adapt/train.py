@@ -104,6 +104,7 @@ def train_candidate(
 
 def _train_forge(task, reward, init, budget, config, prior, seed, device, progress):
     from forge.adapt.finetune import SFFineTuner, sf_checkpoint
+    from forge.adapt.policy import network_shapes
 
     tuner = SFFineTuner(prior, task, reward, config, init=init, seed=seed, device=device)
     out = tuner.train(budget, progress)
@@ -112,6 +113,6 @@ def _train_forge(task, reward, init, budget, config, prior, seed, device, progre
         "embodiment": task.embodiment,
         "env_steps": budget,
         "skill_r2": out.fit.r2,
-        "networks": prior.manifest.get("networks", {}) if hasattr(prior, "manifest") else {},
+        "networks": network_shapes(out.actor, out.sf),
     }
     return sf_checkpoint(out.actor, out.sf, out.fit, meta), tuner.policy(), out.metrics

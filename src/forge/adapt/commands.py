@@ -1,0 +1,76 @@
+"""``forge evaluate`` and ``forge bench finetune``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    from forge.cli import _guard, out
+
+    @app.command("evaluate")
+    def evaluate_command(
+        checkpoint: Path = typer.Argument(..., help="A checkpoint folder (or an individual's folder in a run)."),
+        task: str = typer.Option(..., "--task", help="Task to evaluate on."),
+        episodes: Optional[int] = typer.Option(None, "--episodes", help="Evaluation episodes (default: the task's)."),
+        seed: int = typer.Option(10_000, "--seed", help="Seed of the first evaluation episode."),
+        video: Optional[Path] = typer.Option(None, "--video", help="Also write a rollout video (.mp4)."),
+        device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
+        as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+    ) -> None:
+        """Fitness of a saved policy with deterministic actions; optionally a rollout video."""
+
+        def run() -> None:
+            from forge.adapt.config import resolve_device
+            from forge.adapt.policy import policy_from_any
+            from forge.tasks import evaluate, get_task
+
+            spec = get_task(task)
+            policy, _meta = policy_from_any(str(checkpoint), spec, resolve_device(device))
+            result = evaluate(spec, policy, episodes, seed=seed)
+            payload = result.to_dict() | {"task": spec.name}
+            if video is not None:
+                from forge.adapt.video import record_video
+
+                payload["video"] = str(record_video(spec, policy, video, seed=seed))
+            if as_json:
+                print(json.dumps(payload, indent=2))
+            else:
+                out.print(
+                    f"[bold]{spec.name}[/]: fitness {result.fitness:.4f} "
+                    f"(episodes {len(result.episode_fitness)}, mean length {result.mean_length:.0f})"
+                )
+                if video is not None:
+                    out.print(f"video: {payload['video']}")
+
+        _guard(run)
+
+    bench = typer.Typer(help="Throughput benchmarks.", no_args_is_help=True)
+    app.add_typer(bench, name="bench")
+
+    @bench.command("finetune")
+    def bench_finetune_command(
+        task: str = typer.Option("cheetah-run", "--task", help="Task to benchmark on."),
+        steps: int = typer.Option(3000, "--steps", help="Env steps per learner."),
+        prior: Optional[Path] = typer.Option(None, "--prior", help="Use this prior (default: an untrained one of equal size)."),
+        as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+    ) -> None:
+        """FORGE fine-tuning vs SB3 SAC env-steps/s at equal network size (2x256, batch 256), one process."""
+
+        def run() -> None:
+            from forge.adapt.bench import finetune_vs_sac
+
+            result = finetune_vs_sac(task, steps, prior_dir=prior)
+            if as_json:
+                print(json.dumps(result, indent=2))
+            else:
+                out.print(
+                    f"{task}: FORGE {result['forge_steps_per_s']:.0f} env-steps/s, "
+                    f"SB3 SAC {result['sb3_steps_per_s']:.0f} env-steps/s, ratio {result['ratio']:.2f}x"
+                )
+
+        _guard(run)
