@@ -54,3 +54,29 @@ def test_door_fitness():
 def test_first_success_step_is_one_based():
     assert first_success_step(np.array([0.1, 1.2, 1.35, 1.5])) == 3
     assert first_success_step(np.array([0.1, 1.2])) is None
+
+
+def test_uprightness_for_both_humanoid_models():
+    from forge.tasks.fitness import torso_uprightness
+
+    identity = np.array([[1.0, 0.0, 0.0, 0.0]])
+    about_y = np.array([[np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0]])  # +90 degrees about y
+    # Humanoid-v4: head along body +z; identity is upright
+    assert torso_uprightness(identity) == pytest.approx([1.0])
+    assert torso_uprightness(about_y) == pytest.approx([0.0], abs=1e-12)
+    # HumanoidStandup-v4: head along body -x; identity is supine, +90 degrees about y is upright
+    assert torso_uprightness(identity, (-1.0, 0.0, 0.0)) == pytest.approx([0.0])
+    assert torso_uprightness(about_y, (-1.0, 0.0, 0.0)) == pytest.approx([1.0])
+
+
+def test_standup_task_scores_the_supine_start_near_zero_and_upright_high():
+    from forge.tasks import get_task
+
+    task = get_task("humanoid-standup")
+    env = task.make_env()
+    obs, _ = env.reset(seed=0)
+    supine = {"torso_z": np.full(10, obs[0]), "quat_wxyz": np.tile(obs[1:5], (10, 1))}
+    assert task.fitness(supine) < 0.02
+    upright = {"torso_z": np.full(10, 1.3), "quat_wxyz": np.tile([np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0], (10, 1))}
+    assert task.fitness(upright) == pytest.approx(1.3 / 1.4)
+    env.close()

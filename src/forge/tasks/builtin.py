@@ -102,8 +102,12 @@ def _read_standup_signals(env, obs, action, info) -> dict[str, np.ndarray]:
     return {"torso_z": np.float64(obs[0]), "quat_wxyz": np.asarray(obs[1:5], dtype=np.float64)}
 
 
+STANDUP_HEAD_AXIS = (-1.0, 0.0, 0.0)
+"""HumanoidStandup-v4 defines the body lying on its back: in the torso frame the head points along -x."""
+
+
 def _standup_fitness(signals: Mapping[str, np.ndarray]) -> float:
-    return standup_fitness(signals["torso_z"], signals["quat_wxyz"])
+    return standup_fitness(signals["torso_z"], signals["quat_wxyz"], head_axis=STANDUP_HEAD_AXIS)
 
 
 def _standup_training_bonus(inputs: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -158,8 +162,9 @@ def humanoid_standup(alive_bonus: bool = True) -> TaskSpec:
         read_signals=_read_standup_signals,
         episode_fitness=_standup_fitness,
         fitness_description=(
-            "H x U over the last 100 steps: H = clip(mean torso z / 1.4, 0, 1), "
-            "U = clip(mean(1 - 2(qx^2 + qy^2)), 0, 1)"
+            "H x U over the last 100 steps: H = clip(mean torso z / 1.4, 0, 1), U = clip(mean uprightness, 0, 1) "
+            "with uprightness = 2(w*y - x*z) of the torso quaternion obs[1:5] (1 upright, 0 lying; this model's "
+            "identity pose is supine)"
         ),
         description="Stand up from lying on the back and stay upright and balanced.",
         data_dir=DATA_ROOT / "humanoid-standup",

@@ -26,11 +26,32 @@ def locomotion_fitness(x_velocity: np.ndarray, horizon: int | None = None) -> fl
     return float(v.sum() / denominator)
 
 
-def standup_fitness(torso_z: np.ndarray, quat_wxyz: np.ndarray, window: int = 100) -> float:
+def torso_uprightness(quat_wxyz: np.ndarray, head_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> np.ndarray:
+    """World z-component of the torso's head direction, per row: 1 upright, 0 lying, -1 upside down.
+
+    ``head_axis`` is the direction from the torso towards the head in the torso's own frame. For
+    ``Humanoid-v4`` it is +z, which gives the familiar 1 - 2(qx^2 + qy^2). ``HumanoidStandup-v4``
+    builds the same body lying down, head along -x, so its identity pose is supine and the measure
+    becomes 2(w*y - x*z).
+    """
+    q = np.asarray(quat_wxyz, dtype=np.float64).reshape(-1, 4)
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    # third row of the rotation matrix R(q): world z of each body axis
+    row = np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)
+    return row @ np.asarray(head_axis, dtype=np.float64)
+
+
+def standup_fitness(
+    torso_z: np.ndarray,
+    quat_wxyz: np.ndarray,
+    window: int = 100,
+    head_axis: tuple[float, float, float] = (0.0, 0.0, 1.0),
+) -> float:
     """Height x uprightness over the last ``window`` steps (all steps if the episode is shorter).
 
-    H = clip(mean torso z / 1.4, 0, 1); U = clip(mean(1 - 2 (qx^2 + qy^2)), 0, 1), the z-component of
-    the torso's up axis. The product needs both: tall but tilted, or upright but low, scores near 0.
+    H = clip(mean torso z / 1.4, 0, 1); U = clip(mean uprightness, 0, 1), where uprightness is
+    :func:`torso_uprightness` (with the default head axis exactly 1 - 2(qx^2 + qy^2)). The product
+    needs both: tall but tilted, or upright but low, scores near 0.
     """
     z = np.asarray(torso_z, dtype=np.float64).reshape(-1)
     q = np.asarray(quat_wxyz, dtype=np.float64).reshape(-1, 4)
@@ -40,7 +61,7 @@ def standup_fitness(torso_z: np.ndarray, quat_wxyz: np.ndarray, window: int = 10
         raise ValueError(f"torso_z has {z.size} steps but quat_wxyz has {q.shape[0]}")
     z, q = z[-window:], q[-window:]
     height = np.clip(z.mean() / STANDING_HEIGHT_M, 0.0, 1.0)
-    upright = np.clip(np.mean(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2)), 0.0, 1.0)
+    upright = np.clip(np.mean(torso_uprightness(q, head_axis)), 0.0, 1.0)
     return float(height * upright)
 
 
