@@ -1,0 +1,521 @@
+"""The LLM designer: any OpenAI-compatible chat-completions endpoint writes the reward programs.
+
+Why the moving parts exist:
+
+* **Own retries.** The ``openai`` client is built with ``max_retries=0`` and this module retries
+  timeouts, connection errors, 429 and 5xx itself, with exponential backoff and jitter, because a
+  run of hours must ride out a restarting vLLM server or a rate-limited hosted API, and the policy
+  (how long, what counts as transient) must be the same for every server.
+* **Repairs.** Every reply goes through the reward package's extraction, validation and trial. A
+  rejected reply is answered with the error text, and the model gets ``max_repairs`` chances to fix
+  it before the proposal is given up with ``error`` set. One bad proposal never stops a run.
+* **Cache.** Each request is keyed by (model, messages, temperature, seed, attempt) and its reply
+  stored on disk, so ``forge resume`` replays answered prompts instead of paying for them again,
+  and a cached run is reproducible even though sampling at temperature 1 is not.
+* **Concurrency.** Up to ``max_in_flight`` proposals are worked on at once (one thread each, each
+  with at most one request outstanding), which is what a batching server wants.
+* **Fatal versus local errors.** An unreachable endpoint, a wrong key or an unknown model would fail
+  every proposal the same way, so they raise a :class:`ForgeError` naming the setting to fix; a
+  request the server refuses (400, e.g. a prompt too long) fails only its own proposal.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import random
+import re
+import threading
+import time
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from forge.designers import prompts as P
+from forge.designers.base import ParentInfo, Proposal, UsageCounter, check_count, stable_hash
+from forge.designers.cache import ResponseCache, request_key
+from forge.designers.checks import Checker, checker_for, reward_error_types
+from forge.errors import ForgeError
+from forge.tasks.spec import TaskSpec
+
+log = logging.getLogger(__name__)
+
+ENV_BASE_URL = "FORGE_LLM_BASE_URL"
+ENV_MODEL = "FORGE_LLM_MODEL"
+ENV_API_KEY = "FORGE_LLM_API_KEY"
+ENV_NUMBERS = {
+    "FORGE_LLM_TEMPERATURE": ("temperature", float),
+    "FORGE_LLM_MAX_IN_FLIGHT": ("max_in_flight", int),
+    "FORGE_LLM_MAX_RETRIES": ("max_retries", int),
+    "FORGE_LLM_TIMEOUT_S": ("timeout_s", float),
+    "FORGE_LLM_MAX_TOKENS": ("max_tokens", int),
+}
+"""Optional numeric settings also read by :meth:`LLMConfig.from_env`."""
+MAX_ERROR_CHARS = 3000
+"""How much of a rejection (message plus traceback) is sent back; long tracebacks only burn tokens."""
+
+
+class LLMError(ForgeError):
+    """The LLM endpoint cannot serve this run at all (unreachable, unauthorised, unknown model)."""
+
+
+@dataclass(frozen=True)
+class LLMConfig:
+    """Where the LLM is and how to talk to it.
+
+    ``base_url`` is the OpenAI-compatible root, usually ending in ``/v1``. With ``model`` unset the
+    first model the server lists is used (vLLM, SGLang and llama.cpp serve exactly one). The
+    backoff before retry ``k`` is ``min(backoff_max_s, backoff_base_s * 2**k)`` scaled by a jitter
+    in [0.5, 1.5). ``trial=False`` skips the child-process trial run (validation only); runs keep it
+    on. ``prompt_dir`` replaces the task's own prompt folder.
+    """
+
+    base_url: str | None = None
+    model: str | None = None
+    api_key: str | None = None
+    temperature: float = 1.0
+    max_in_flight: int = 4
+    max_repairs: int = 5
+    max_retries: int = 5
+    timeout_s: float = 120.0
+    cache_dir: str | Path | None = None
+    no_fitness: bool = False
+    max_tokens: int | None = None
+    backoff_base_s: float = 1.0
+    backoff_max_s: float = 60.0
+    trial: bool = True
+    prompt_dir: str | Path | None = None
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str] | None = None, **overrides: Any) -> "LLMConfig":
+        """Settings from ``FORGE_LLM_BASE_URL`` / ``FORGE_LLM_MODEL`` / ``FORGE_LLM_API_KEY`` (and the
+        optional numbers in ``ENV_NUMBERS``); keyword
+        overrides win, except that an override of ``None`` keeps the environment's value (so CLI
+        options left unset fall through to the environment)."""
+        env = os.environ if env is None else env
+        values: dict[str, Any] = {
+            "base_url": env.get(ENV_BASE_URL) or None,
+            "model": env.get(ENV_MODEL) or None,
+            "api_key": env.get(ENV_API_KEY) or None,
+        }
+        for var, (name, kind) in ENV_NUMBERS.items():
+            raw = env.get(var)
+            if raw:
+                try:
+                    values[name] = kind(raw)
+                except ValueError:
+                    raise ForgeError(f"{var}={raw!r} is not a valid {kind.__name__}; fix or unset it") from None
+        unknown = set(overrides) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise TypeError(f"LLMConfig has no setting(s) {sorted(unknown)}")
+        values.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**values)
+
+    def with_(self, **changes: Any) -> "LLMConfig":
+        return replace(self, **changes)
+
+    def public(self) -> dict[str, Any]:
+        """The settings worth recording in a run directory (never the API key)."""
+        data = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "api_key"}
+        data["api_key_set"] = bool(self.api_key)
+        data["cache_dir"] = str(self.cache_dir) if self.cache_dir is not None else None
+        data["prompt_dir"] = str(self.prompt_dir) if self.prompt_dir is not None else None
+        return data
+
+
+class _RequestFailed(Exception):
+    """One proposal's request failed for good (retries spent on a transient error, or a 4xx)."""
+
+
+@dataclass
+class _Totals:
+    """Per-proposal usage, merged into the designer's counter as it goes."""
+
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+    requests: int = 0
+    latency_s: float = 0.0
+    cache_hits: int = 0
+    retries: int = 0
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "prompt_tokens": self.prompt_tokens,
+            "completion_tokens": self.completion_tokens,
+            "requests": self.requests,
+            "latency_s": round(self.latency_s, 6),
+            "cache_hits": self.cache_hits,
+            "retries": self.retries,
+        }
+
+
+_FENCE = re.compile(r"(```|~~~).*?(\1|\Z)", re.S)
+_THINK = re.compile(r"<think>.*?(</think>|\Z)", re.S | re.I)
+
+
+def strip_thinking(reply: str) -> str:
+    """Drop ``<think>…</think>`` reasoning that some models (Qwen3, DeepSeek-R1) put before the
+    answer: its draft code blocks must not be mistaken for the answer."""
+    return _THINK.sub("", reply)
+
+
+def rationale_from_reply(reply: str, limit: int = 4000) -> str:
+    """The prose of a reply without its code blocks: the designer's stated reasons."""
+    text = _FENCE.sub("", strip_thinking(reply))
+    text = re.sub(r"\n{3,}", "\n\n", text).strip()
+    return text[:limit]
+
+
+def format_reward_error(exc: BaseException) -> str:
+    """The rejection as the LLM should read it: the one-sentence reason, then any traceback."""
+    message = str(exc).strip() or type(exc).__name__
+    details = getattr(exc, "details", None)
+    if details:
+        if isinstance(details, Mapping):
+            extra = "\n".join(f"{k}: {v}" for k, v in details.items() if v)
+        elif isinstance(details, (list, tuple)):
+            extra = "\n".join(str(d) for d in details if d)
+        else:
+            extra = str(details)
+        extra = extra.strip()
+        if extra and extra not in message:
+            message = f"{message}\n\n{extra}"
+    if len(message) > MAX_ERROR_CHARS:
+        message = message[: MAX_ERROR_CHARS // 2] + "\n[...]\n" + message[-MAX_ERROR_CHARS // 2 :]
+    return message
+
+
+class LLMDesigner:
+    """Reward designer backed by an OpenAI-compatible chat endpoint (see the module docstring).
+
+    ``checker`` replaces the reward package's gate (tests use it to count or to skip trials);
+    ``client`` replaces the ``openai.OpenAI`` instance; ``sleep`` replaces ``time.sleep`` for backoff.
+    """
+
+    name = "llm"
+
+    def __init__(
+        self,
+        config: LLMConfig | None = None,
+        *,
+        no_fitness: bool | None = None,
+        checker: Checker | None = None,
+        client: Any = None,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        config = config if config is not None else LLMConfig.from_env()
+        if no_fitness is not None:
+            config = replace(config, no_fitness=bool(no_fitness))
+        if not config.base_url and client is None:
+            raise LLMError(
+                f"no LLM endpoint is configured; set {ENV_BASE_URL} to an OpenAI-compatible server "
+                "(e.g. http://localhost:8000/v1) or use the offline designer (--designer mutate)"
+            )
+        if config.max_in_flight < 1 or config.max_repairs < 0 or config.max_retries < 0:
+            raise ForgeError("LLM settings max_in_flight must be >= 1 and max_repairs, max_retries >= 0")
+        self.config = config
+        self.usage = UsageCounter()
+        self._checker = checker if checker is not None else checker_for(config.trial)
+        self._client = client
+        self._sleep = sleep
+        self._model: str | None = config.model
+        self._lock = threading.RLock()  # model discovery calls client() while holding it
+        self._prompts: dict[str, P.PromptSet] = {}
+        self._cache = ResponseCache(config.cache_dir) if config.cache_dir is not None else None
+
+    @property
+    def no_fitness(self) -> bool:
+        return self.config.no_fitness
+
+    # ---------------------------------------------------------------- public operations
+
+    def initial(self, task: TaskSpec, n: int, seed: int) -> list[Proposal]:
+        messages = P.initial_messages(task, self.prompts(task))
+        return self._run(task, [messages] * check_count(n), seed, "initial", ())
+
+    def mutate(self, task: TaskSpec, parent: ParentInfo, n: int, seed: int) -> list[Proposal]:
+        messages = P.mutation_messages(task, self.prompts(task), parent, no_fitness=self.no_fitness)
+        return self._run(task, [messages] * check_count(n), seed, "mutate", (parent.id,))
+
+    def crossover(self, task: TaskSpec, parents: Sequence[ParentInfo], n: int, seed: int) -> list[Proposal]:
+        messages = P.crossover_messages(task, self.prompts(task), list(parents), no_fitness=self.no_fitness)
+        return self._run(task, [messages] * check_count(n), seed, "crossover", tuple(p.id for p in parents))
+
+    def prompts(self, task: TaskSpec) -> P.PromptSet:
+        with self._lock:
+            if task.name not in self._prompts:
+                self._prompts[task.name] = P.load_prompts(task, self.config.prompt_dir)
+            return self._prompts[task.name]
+
+    @property
+    def model(self) -> str:
+        """The model name requests use; asks the server's ``/models`` once when none is configured."""
+        with self._lock:
+            if self._model is None:
+                self._model = self._discover_model()
+            return self._model
+
+    # ---------------------------------------------------------------- machinery
+
+    def _run(
+        self, task: TaskSpec, conversations: list[list[dict]], seed: int, operator: str, parents: tuple[str, ...]
+    ) -> list[Proposal]:
+        if not conversations:
+            return []
+        _ = self.model  # resolve (and fail fast on an unreachable server) before starting workers
+        seeds = [stable_hash("forge-llm", str(seed), operator, str(i)) % (2**31 - 1) for i in range(len(conversations))]
+        abort = threading.Event()
+        workers = min(self.config.max_in_flight, len(conversations))
+        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="forge-llm") as pool:
+            futures = [
+                pool.submit(self._propose, task, msgs, s, operator, parents, abort)
+                for msgs, s in zip(conversations, seeds)
+            ]
+            done, _pending = wait(futures, return_when=FIRST_EXCEPTION)
+            failed = [f for f in done if f.exception() is not None]
+            if failed:
+                abort.set()
+                for f in futures:
+                    f.cancel()
+                raise failed[0].exception()  # type: ignore[misc]
+        return [f.result() for f in futures]
+
+    def _propose(
+        self,
+        task: TaskSpec,
+        messages: list[dict],
+        seed: int,
+        operator: str,
+        parents: tuple[str, ...],
+        abort: threading.Event,
+    ) -> Proposal:
+        totals = _Totals()
+        conversation = [dict(m) for m in messages]
+        rejected = reward_error_types()
+        reply = ""
+        last_error = ""
+        attempts = self.config.max_repairs + 1
+        for attempt in range(attempts):
+            try:
+                reply = self._complete(conversation, seed, attempt, totals, abort)
+            except _RequestFailed as exc:
+                return Proposal(
+                    source="", rationale="", operator=operator, messages=conversation, response=reply,
+                    usage=totals.as_dict(), repair_attempts=attempt, error=str(exc), parents=parents,
+                )
+            answer = strip_thinking(reply)
+            try:
+                source = self._checker(answer, task)
+            except rejected as exc:
+                last_error = format_reward_error(exc)
+                log.info("reply %d of a %s proposal rejected: %s", attempt + 1, operator, str(exc))
+                if attempt + 1 < attempts:
+                    conversation = conversation + [
+                        {"role": "assistant", "content": reply},
+                        P.repair_message(task, self.prompts(task), last_error),
+                    ]
+                continue
+            return Proposal(
+                source=source, rationale=rationale_from_reply(reply), operator=operator, messages=conversation,
+                response=reply, usage=totals.as_dict(), repair_attempts=attempt, error=None, parents=parents,
+            )
+        first_line = last_error.splitlines()[0] if last_error else "no usable reply"
+        return Proposal(
+            source="", rationale=rationale_from_reply(reply), operator=operator, messages=conversation, response=reply,
+            usage=totals.as_dict(), repair_attempts=self.config.max_repairs,
+            error=f"all {attempts} replies were rejected; the last because: {first_line}", parents=parents,
+        )
+
+    def _complete(
+        self, conversation: list[dict], seed: int, attempt: int, totals: _Totals, abort: threading.Event
+    ) -> str:
+        """One reply for ``conversation``: from the cache, or from the server with retries."""
+        model = self.model
+        key = request_key(model, conversation, self.config.temperature, seed, attempt)
+        if self._cache is not None:
+            entry = self._cache.get(key)
+            if entry is not None:
+                totals.cache_hits += 1
+                self.usage.add(cache_hits=1)
+                return entry["content"]
+        jitter = random.Random(stable_hash(key))
+        last: BaseException | None = None
+        unreachable = False
+        for retry in range(self.config.max_retries + 1):
+            if abort.is_set():
+                raise _RequestFailed("cancelled because another request of this batch failed fatally")
+            if retry:
+                delay = min(self.config.backoff_max_s, self.config.backoff_base_s * 2 ** (retry - 1))
+                delay *= 0.5 + jitter.random()
+                delay = max(delay, _retry_after(last))
+                totals.retries += 1
+                self._sleep(min(delay, self.config.backoff_max_s))
+            started = time.monotonic()
+            try:
+                content, usage = self._request(model, conversation, seed)
+            except _Transient as exc:
+                totals.latency_s += time.monotonic() - started
+                self.usage.add(latency_s=time.monotonic() - started)
+                last, unreachable = exc.cause, exc.unreachable
+                log.warning("LLM request failed (%s); try %d of %d", exc, retry + 1, self.config.max_retries + 1)
+                continue
+            elapsed = time.monotonic() - started
+            prompt_tokens, completion_tokens = usage
+            totals.requests += 1
+            totals.prompt_tokens += prompt_tokens
+            totals.completion_tokens += completion_tokens
+            totals.latency_s += elapsed
+            self.usage.add(
+                requests=1, prompt_tokens=prompt_tokens, completion_tokens=completion_tokens, latency_s=elapsed
+            )
+            if self._cache is not None:
+                self._cache.put(key, {
+                    "model": model, "seed": seed, "attempt": attempt, "temperature": self.config.temperature,
+                    "messages": conversation, "content": content,
+                    "usage": {"prompt_tokens": prompt_tokens, "completion_tokens": completion_tokens},
+                    "latency_s": elapsed,
+                })
+            return content
+        tries = self.config.max_retries + 1
+        if unreachable:
+            raise LLMError(
+                f"cannot reach the LLM endpoint {self.config.base_url} ({_describe(last)}) after {tries} tries; "
+                f"start the server or set {ENV_BASE_URL} to its address"
+            )
+        raise _RequestFailed(f"the LLM request failed {tries} times; the last error: {_describe(last)}")
+
+    # ---------------------------------------------------------------- the wire
+
+    def client(self) -> Any:
+        with self._lock:
+            if self._client is None:
+                import openai
+
+                self._client = openai.OpenAI(
+                    base_url=self.config.base_url,
+                    api_key=self.config.api_key or "EMPTY",  # local servers want no key, the client wants one
+                    max_retries=0,
+                    timeout=self.config.timeout_s,
+                )
+            return self._client
+
+    def _request(self, model: str, conversation: list[dict], seed: int) -> tuple[str, tuple[int, int]]:
+        import openai
+
+        kwargs: dict[str, Any] = {
+            "model": model,
+            "messages": conversation,
+            "temperature": self.config.temperature,
+            "seed": seed,
+        }
+        if self.config.max_tokens is not None:
+            kwargs["max_tokens"] = int(self.config.max_tokens)
+        try:
+            response = self.client().chat.completions.create(**kwargs)
+        except openai.APITimeoutError as exc:
+            raise _Transient(exc, f"no reply within {self.config.timeout_s:g} s") from exc
+        except openai.APIConnectionError as exc:
+            raise _Transient(exc, "connection failed", unreachable=True) from exc
+        except openai.APIStatusError as exc:
+            self._raise_for_status(exc, model)
+            raise  # not reached
+        except openai.APIResponseValidationError as exc:
+            raise _Transient(exc, "the server's reply was not a valid chat completion") from exc
+        except ValueError as exc:  # a body that is not JSON at all
+            raise _Transient(exc, "the server's reply was not JSON") from exc
+        try:
+            message = response.choices[0].message
+            content = message.content
+        except (AttributeError, IndexError, TypeError) as exc:
+            raise _Transient(exc, "the server's reply held no message") from exc
+        if content is None:
+            content = ""
+        if not isinstance(content, str):
+            raise _Transient(TypeError(type(content).__name__), "the server's reply content was not text")
+        usage = getattr(response, "usage", None)
+        prompt_tokens = int(getattr(usage, "prompt_tokens", 0) or 0) if usage is not None else 0
+        completion_tokens = int(getattr(usage, "completion_tokens", 0) or 0) if usage is not None else 0
+        return content, (prompt_tokens, completion_tokens)
+
+    def _raise_for_status(self, exc: Any, model: str) -> None:
+        status = int(getattr(exc, "status_code", 0) or 0)
+        if status == 429 or status >= 500 or status in (408, 409):
+            raise _Transient(exc, f"HTTP {status}") from exc
+        if status in (401, 403):
+            raise LLMError(
+                f"the LLM endpoint {self.config.base_url} refused the API key (HTTP {status}); "
+                f"set {ENV_API_KEY} to a valid key"
+            ) from None
+        if status == 404:
+            raise LLMError(
+                f"the LLM endpoint {self.config.base_url} has no model {model!r} or no chat-completions route "
+                f"(HTTP 404); check {ENV_MODEL} and that {ENV_BASE_URL} ends in /v1"
+            ) from None
+        raise _RequestFailed(f"the LLM endpoint refused the request (HTTP {status}): {_describe(exc)}") from None
+
+    def _discover_model(self) -> str:
+        """The first model the server lists (with the same retry policy as completions)."""
+        import openai
+
+        last: BaseException | None = None
+        for retry in range(self.config.max_retries + 1):
+            if retry:
+                self._sleep(min(self.config.backoff_max_s, self.config.backoff_base_s * 2 ** (retry - 1)))
+            try:
+                listing = self.client().models.list()
+                ids = [m.id for m in getattr(listing, "data", []) or [] if getattr(m, "id", None)]
+            except openai.APIConnectionError as exc:  # includes timeouts
+                last = exc
+                continue
+            except openai.APIStatusError as exc:
+                status = int(getattr(exc, "status_code", 0) or 0)
+                if status == 429 or status >= 500:
+                    last = exc
+                    continue
+                raise LLMError(
+                    f"cannot list the models of {self.config.base_url} (HTTP {status}); "
+                    f"set {ENV_MODEL} to the model name to use"
+                ) from None
+            except Exception as exc:  # a server without a usable /models route
+                raise LLMError(
+                    f"cannot list the models of {self.config.base_url} ({_describe(exc)}); "
+                    f"set {ENV_MODEL} to the model name to use"
+                ) from None
+            if not ids:
+                raise LLMError(f"the LLM endpoint {self.config.base_url} lists no models; set {ENV_MODEL}")
+            if len(ids) > 1:
+                log.warning("%s serves %d models; using %r (set %s to choose)", self.config.base_url, len(ids), ids[0], ENV_MODEL)
+            return ids[0]
+        raise LLMError(
+            f"cannot reach the LLM endpoint {self.config.base_url} ({_describe(last)}) after "
+            f"{self.config.max_retries + 1} tries; start the server or set {ENV_BASE_URL} to its address"
+        )
+
+
+class _Transient(Exception):
+    """A failure worth retrying; ``unreachable`` marks connection failures (no server at all)."""
+
+    def __init__(self, cause: BaseException, what: str, unreachable: bool = False) -> None:
+        super().__init__(what)
+        self.cause = cause
+        self.unreachable = unreachable
+
+
+def _retry_after(exc: BaseException | None) -> float:
+    """Seconds a 429/503 asked us to wait (``Retry-After``), or 0."""
+    response = getattr(exc, "response", None)
+    headers = getattr(response, "headers", None)
+    if not headers:
+        return 0.0
+    try:
+        return max(0.0, float(headers.get("retry-after", 0) or 0))
+    except (TypeError, ValueError):
+        return 0.0
+
+
+def _describe(exc: BaseException | None) -> str:
+    if exc is None:
+        return "no error recorded"
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
