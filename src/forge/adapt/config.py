@@ -30,6 +30,7 @@ class AdaptConfig:
     relabel_size: int = 100_000
     residual_critic: bool = True
     residual_weight: float = 1.0
+    train_actor: bool = True  # False: policy evaluation only (diagnostics, value-error measurements)
     refit_every: int = 1000
     ridge: float = 1e-6
     online_capacity: int = 1_000_000

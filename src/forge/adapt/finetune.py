@@ -82,7 +82,7 @@ def relabel_prior(
     are in env units; the actor and psi work in [-1, 1], so they are rescaled here once.
     """
     buffer = prior.buffer
-    usable = np.flatnonzero(buffer.complete_mask(reward.program.arg_names))
+    usable = np.flatnonzero(buffer.complete_mask(reward.program.input_keys))
     if usable.size == 0:
         raise ForgeError(
             "no transition in the prior's buffer has every input this reward reads; "
@@ -171,6 +171,7 @@ class SFFineTuner:
         self.n_off = int(round(config.batch_size * config.offline_fraction)) if len(self.offline) else 0
         self.n_on = config.batch_size - self.n_off
         self.updates = 0
+        self._loss_scale = torch.ones(2, device=device)
 
     # ------------------------------------------------------------------ acting
 
@@ -221,8 +222,12 @@ class SFFineTuner:
         psi_loss = (out[..., :d] - target_psi).pow(2).sum(-1).mean()
         loss = psi_loss
         if cfg.residual_critic:
+            # psi (summed over d feature dims) and the scalar residual live in different units; each
+            # is divided by a running mean of its own size so the shared trunk serves both.
             res_loss = (out[..., d] - target_res).pow(2).mean()
-            loss = loss + cfg.residual_weight * res_loss
+            scale = self._loss_scale
+            scale.lerp_(torch.stack([psi_loss.detach(), res_loss.detach()]), 0.01 if self.updates else 1.0)
+            loss = psi_loss / scale[0].clamp_min(1e-8) + cfg.residual_weight * res_loss / scale[1].clamp_min(1e-8)
             stats[1] += res_loss.detach()
         self.sf_opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -233,7 +238,7 @@ class SFFineTuner:
             stats[4] += (q_pred - q_target).pow(2).mean()
 
         self.updates += 1
-        if self.updates % cfg.actor_delay == 0:
+        if cfg.train_actor and self.updates % cfg.actor_delay == 0:
             self.sf.requires_grad_(False)
             a = self.actor(obs, z_hat)
             out_a = self.sf(obs, a, z_hat)
