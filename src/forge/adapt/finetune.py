@@ -28,6 +28,7 @@ from forge.adapt.config import AdaptConfig
 from forge.adapt.reward_env import CandidateReward
 from forge.adapt.skill import SkillFit, fit_skill, refit_skill
 from forge.errors import ForgeError
+from forge.prior.networks import make_adam
 from forge.tasks import TaskSpec
 
 SF_KIND = "forge-sf"
@@ -132,11 +133,6 @@ class OnlineBuffer:
         return i
 
 
-def _polyak(target: torch.nn.Module, source: torch.nn.Module, tau: float) -> None:
-    with torch.no_grad():
-        torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
-
-
 class SFFineTuner:
     """Fine-tunes an (inherited) actor and successor-feature ensemble under one candidate reward."""
 
@@ -159,8 +155,12 @@ class SFFineTuner:
             load_sf_weights(self.actor, self.sf, init)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.sf_target = copy.deepcopy(self.sf).requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.lr)
-        self.sf_opt = torch.optim.Adam(self.sf.parameters(), lr=config.lr)
+        self.actor_opt = make_adam(self.actor.parameters(), config.lr)
+        self.sf_opt = make_adam(self.sf.parameters(), config.lr)
+        # parameter lists are built once: walking module trees every step is measurable overhead
+        self._actor_params = list(self.actor.parameters())
+        self._polyak_actor = (list(self.actor_target.parameters()), self._actor_params)
+        self._polyak_sf = (list(self.sf_target.parameters()), list(self.sf.parameters()))
         env = task.make_env()
         self.scale = ActionScale(env.action_space)
         env.close()
@@ -239,21 +239,23 @@ class SFFineTuner:
 
         self.updates += 1
         if cfg.train_actor and self.updates % cfg.actor_delay == 0:
-            self.sf.requires_grad_(False)
             a = self.actor(obs, z_hat)
             out_a = self.sf(obs, a, z_hat)
             q = out_a[..., :d] @ z
             if cfg.residual_critic:
                 q = q + out_a[..., d]
             actor_loss = -q.min(0).values.mean()
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
+            # gradients for the actor only: psi's weight gradients would be computed and thrown away
+            grads = torch.autograd.grad(actor_loss, self._actor_params)
+            for p, g in zip(self._actor_params, grads):
+                p.grad = g
             self.actor_opt.step()
-            self.sf.requires_grad_(True)
             stats[2] += actor_loss.detach()
             stats[3] += 1
-            _polyak(self.actor_target, self.actor, cfg.tau)
-        _polyak(self.sf_target, self.sf, cfg.tau)
+            with torch.no_grad():
+                torch._foreach_lerp_(*self._polyak_actor, cfg.tau)
+        with torch.no_grad():
+            torch._foreach_lerp_(*self._polyak_sf, cfg.tau)
 
     def refit(self, online: OnlineBuffer, start: int, stop: int) -> None:
         if stop > start:
