@@ -1,0 +1,37 @@
+"""Reward-policy co-evolution: the island database, the methods, the generation loop and the run store.
+
+Public surface::
+
+    from forge.evolution import EvolutionConfig, RunConfig, run_evolution, resume_run
+    outcome = run_evolution(RunConfig(task="cheetah-run", prior="priors/cheetah"), "runs/demo")
+"""
+
+from forge.evolution.config import EvolutionConfig, ExecutorConfig, RunConfig, resolve_config
+from forge.evolution.database import Database, Member
+from forge.evolution.loop import ChildPlan, Evolution, LoopObserver, RunInterrupted, RunOutcome, plan_generation, run_evolution, select
+from forge.evolution.methods import METHODS, Method, get_method
+from forge.evolution.resume import load_run_config, resume_run
+from forge.evolution.store import RunStore
+
+__all__ = [
+    "METHODS",
+    "ChildPlan",
+    "Database",
+    "Evolution",
+    "EvolutionConfig",
+    "ExecutorConfig",
+    "LoopObserver",
+    "Member",
+    "Method",
+    "RunConfig",
+    "RunInterrupted",
+    "RunOutcome",
+    "RunStore",
+    "get_method",
+    "load_run_config",
+    "plan_generation",
+    "resolve_config",
+    "resume_run",
+    "run_evolution",
+    "select",
+]

@@ -1,0 +1,170 @@
+"""``forge evolve`` and ``forge resume``: parse options, build a RunConfig, call the loop."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any, List, Optional
+
+import typer
+from rich.console import Console
+
+from forge.errors import ConfigError, ForgeError
+
+console = Console(stderr=True)
+
+
+def _guard(fn: Any) -> Any:
+    from forge.evolution.loop import RunInterrupted
+
+    try:
+        return fn()
+    except RunInterrupted as exc:
+        console.print(f"[yellow]{exc}[/]")
+        raise typer.Exit(130) from None
+    except ForgeError as exc:
+        console.print(f"[bold red]error:[/] {exc}")
+        raise typer.Exit(2) from None
+
+
+def default_designer() -> str:
+    """The LLM when an endpoint is configured in the environment, else the offline mutation operator."""
+    return "llm" if os.environ.get("FORGE_LLM_BASE_URL") else "mutate"
+
+
+def build_run_config(
+    *,
+    task: str | None,
+    prior: Path | None = None,
+    method: str | None = None,
+    designer: str | None = None,
+    reward_files: list[Path] | None = None,
+    generations: int | None = None,
+    population: int | None = None,
+    islands: int | None = None,
+    capacity: int | None = None,
+    budget: int | None = None,
+    seed: int | None = None,
+    executor: str | None = None,
+    ray_address: str | None = None,
+    gpus_per_candidate: float | None = None,
+    overrides: list[str] | None = None,
+    config_file: Path | None = None,
+    task_files: list[str] | None = None,
+) -> Any:
+    """A RunConfig from CLI values (None = not given) over an optional YAML file; ``--set`` wins last."""
+    from forge.evolution.config import load_config_file, resolve_config
+
+    base = load_config_file(config_file) if config_file else {}
+    cli: dict[str, Any] = {
+        "task": task,
+        "prior": str(Path(prior).resolve()) if prior else None,
+        "evolution.method": method,
+        "designer": designer,
+        "reward_files": [str(Path(p).resolve()) for p in reward_files] if reward_files else None,
+        "evolution.generations": generations,
+        "evolution.population": population,
+        "evolution.islands": islands,
+        "evolution.capacity": capacity,
+        "evolution.budget": budget,
+        "evolution.seed": seed,
+        "executor.kind": executor,
+        "executor.ray_address": ray_address,
+        "executor.gpus_per_candidate": gpus_per_candidate,
+        "task_files": task_files or None,
+    }
+    if designer is None and "designer" not in base:
+        cli["designer"] = "scripted" if reward_files else default_designer()
+    if executor is None and ray_address is not None:
+        cli["executor.kind"] = "ray"
+    cfg = resolve_config(base, cli, list(overrides or []))
+    if cfg.designer == "llm" and cfg.propose_workers == 1 and "propose_workers" not in base \
+            and not any(o.startswith("propose_workers=") for o in overrides or []):
+        import dataclasses
+
+        # DESIGN §9: K requests in flight; an explicit llm.max_in_flight (or its env variable) caps it
+        limit = cfg.llm.get("max_in_flight") or os.environ.get("FORGE_LLM_MAX_IN_FLIGHT") or cfg.evolution.population
+        cfg = dataclasses.replace(cfg, propose_workers=max(1, min(int(limit), cfg.evolution.population)))
+    return cfg
+
+
+def _task_files(ctx: typer.Context) -> list[str]:
+    root = ctx.find_root()
+    files = root.params.get("task_file") if root is not None else None
+    return [str(Path(f).resolve()) for f in files or []]
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("evolve")
+    def evolve_command(
+        ctx: typer.Context,
+        task: Optional[str] = typer.Option(None, "--task", help="Task name (see forge tasks)."),
+        prior: Optional[Path] = typer.Option(None, "--prior", help="Skill prior directory from forge pretrain."),
+        method: Optional[str] = typer.Option(
+            None, "--method",
+            help="forge-island (default), forge-elite, revolve-auto, inherit-only, prior-only, no-fitness."),
+        designer: Optional[str] = typer.Option(
+            None, "--designer", help="llm, mutate or scripted (default: llm if FORGE_LLM_BASE_URL is set, else mutate)."),
+        reward_file: Optional[List[Path]] = typer.Option(None, "--reward-file", help="Reward file for the scripted designer; repeatable."),
+        generations: Optional[int] = typer.Option(None, "--generations", help="Generations (7)."),
+        population: Optional[int] = typer.Option(None, "--population", help="Individuals per generation (16)."),
+        islands: Optional[int] = typer.Option(None, "--islands", help="Islands (4)."),
+        capacity: Optional[int] = typer.Option(None, "--capacity", help="Members per island (8)."),
+        budget: Optional[int] = typer.Option(None, "--budget", help="Env steps per individual (5000; paper 500000)."),
+        seed: Optional[int] = typer.Option(None, "--seed", help="Run seed (0)."),
+        executor: Optional[str] = typer.Option(None, "--executor", help="serial (default) or ray."),
+        ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster address (implies --executor ray)."),
+        gpus_per_candidate: Optional[float] = typer.Option(None, "--gpus-per-candidate", help="GPUs each Ray task holds (e.g. 0.5)."),
+        out: Optional[Path] = typer.Option(None, "--out", help="Run directory (default runs/<task>-<method>-<time>)."),
+        set_: Optional[List[str]] = typer.Option(None, "--set", help="Override any setting: key=value (repeatable)."),
+        config: Optional[Path] = typer.Option(None, "--config", help="YAML file of settings."),
+    ) -> None:
+        """Co-evolve reward programs and policies on a task; writes a resumable run directory."""
+        from forge.evolution.loop import run_evolution
+        from forge.evolution.store import RunStore
+        from forge.evolution.view import RichObserver
+
+        def go() -> None:
+            cfg = build_run_config(
+                task=task, prior=prior, method=method, designer=designer, reward_files=reward_file,
+                generations=generations, population=population, islands=islands, capacity=capacity, budget=budget,
+                seed=seed, executor=executor, ray_address=ray_address, gpus_per_candidate=gpus_per_candidate,
+                overrides=set_, config_file=config, task_files=_task_files(ctx),
+            )
+            run_dir = out or Path("runs") / f"{cfg.task}-{cfg.evolution.method}-{time.strftime('%Y%m%d-%H%M%S')}"
+            if RunStore(run_dir).exists():
+                raise ConfigError(f"{run_dir} already holds a run; continue it with `forge resume {run_dir}` or pick another --out")
+            observer = RichObserver(console)
+            try:
+                run_evolution(cfg, run_dir, observer=observer)
+            finally:
+                observer.stop()
+            console.print(f"run directory: {run_dir}   (report: forge report {run_dir})")
+
+        _guard(go)
+
+    @app.command("resume")
+    def resume_command(
+        run: Path = typer.Argument(..., help="Run directory of a killed or interrupted forge evolve."),
+        executor: Optional[str] = typer.Option(None, "--executor", help="Run the rest on serial or ray."),
+        ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster address."),
+    ) -> None:
+        """Continue a run without redoing finished individuals or re-asking the designer."""
+        from forge.evolution.resume import resume_run
+        from forge.evolution.view import RichObserver
+
+        def go() -> None:
+            over: dict[str, Any] = {}
+            if executor:
+                over["kind"] = executor
+            if ray_address:
+                over.update(kind="ray", ray_address=ray_address)
+            observer = RichObserver(console)
+            try:
+                resume_run(run, observer=observer, executor_overrides=over or None)
+            finally:
+                observer.stop()
+            console.print(f"run directory: {run}   (report: forge report {run})")
+
+        _guard(go)

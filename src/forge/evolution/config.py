@@ -1,0 +1,236 @@
+"""Run configuration: frozen dataclasses, a YAML file, ``--set key=value`` overrides.
+
+A run directory records the fully resolved configuration (``config.json`` and ``config.yaml``), so
+``forge resume RUN`` needs nothing but the directory, and a reader can see every value that was used.
+Precedence, lowest first: dataclass defaults < ``--config FILE.yaml`` < explicit CLI options < ``--set``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from forge.errors import ConfigError
+from forge.evolution.methods import DEFAULT_METHOD, get_method
+
+from forge.execution.jobs import DEFAULT_TRAINER
+
+
+@dataclass(frozen=True)
+class EvolutionConfig:
+    """The evolutionary search itself (DESIGN §8 defaults; ``budget`` is env steps per individual).
+
+    ``budget`` defaults to a CPU-sized 5000 steps; the paper used 500_000 (5M for revolve-auto).
+    """
+
+    generations: int = 7
+    population: int = 16
+    islands: int = 4
+    capacity: int = 8
+    crossover_prob: float = 0.5
+    migration_prob: float = 0.3
+    temperature: float = 1.0
+    method: str = DEFAULT_METHOD
+    budget: int = 5_000
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        get_method(self.method)
+        for name in ("generations", "population", "islands", "capacity", "budget"):
+            if int(getattr(self, name)) < 1:
+                raise ConfigError(f"evolution.{name} must be at least 1, got {getattr(self, name)}")
+        for name in ("crossover_prob", "migration_prob"):
+            if not 0.0 <= float(getattr(self, name)) <= 1.0:
+                raise ConfigError(f"evolution.{name} must lie in [0, 1], got {getattr(self, name)}")
+        if float(self.temperature) <= 0:
+            raise ConfigError(f"evolution.temperature must be positive, got {self.temperature}")
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """How candidates run. ``timeout_s`` None means max(600 s, budget / 20 steps per second)."""
+
+    kind: str = "serial"  # serial | ray
+    ray_address: str | None = None
+    cpus_per_candidate: float = 1.0
+    gpus_per_candidate: float = 0.0
+    timeout_s: float | None = None
+    torch_threads: int | None = None  # None: cpus_per_candidate (a candidate holds that many cores, serial or ray)
+    device: str | None = None  # None: cuda when available, else cpu
+    fresh_process: bool = False  # serial: a new child process for every candidate
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("serial", "ray"):
+            raise ConfigError(f"unknown executor {self.kind!r}; choose serial or ray")
+        if self.cpus_per_candidate <= 0 or self.gpus_per_candidate < 0:
+            raise ConfigError("executor.cpus_per_candidate must be positive and gpus_per_candidate non-negative")
+
+    def timeout_for(self, budget: int) -> float:
+        return float(self.timeout_s) if self.timeout_s is not None else max(600.0, budget / 20.0)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything a run needs; JSON-serialisable so it is stored in the run directory."""
+
+    task: str
+    prior: str | None = None
+    designer: str = "mutate"  # llm | mutate | scripted | synthetic (tests and benchmarks)
+    reward_files: tuple[str, ...] = ()
+    llm: Mapping[str, Any] = field(default_factory=dict)  # LLMConfig fields (base_url, model, ...)
+    task_options: Mapping[str, Any] = field(default_factory=dict)
+    task_files: tuple[str, ...] = ()
+    adapt_preset: str = "cpu"
+    adapt: Mapping[str, Any] = field(default_factory=dict)  # AdaptConfig overrides
+    trainer: str = DEFAULT_TRAINER  # "module:function" with train_candidate's signature
+    evolution: EvolutionConfig = field(default_factory=EvolutionConfig)
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+    propose_workers: int = 1  # designer calls in flight at once within a generation
+
+    def __post_init__(self) -> None:
+        if self.designer not in ("llm", "mutate", "scripted", "synthetic"):
+            raise ConfigError(f"unknown designer {self.designer!r}; choose llm, mutate or scripted")
+        if self.designer == "scripted" and not self.reward_files:
+            raise ConfigError("the scripted designer needs reward files; pass --reward-file FILE (repeatable)")
+        if get_method(self.evolution.method).uses_prior and not self.prior and self.trainer == DEFAULT_TRAINER:
+            raise ConfigError(
+                f"method {self.evolution.method} fine-tunes a skill prior; pass --prior DIR "
+                "(make one with forge pretrain)"
+            )
+
+    @property
+    def method(self):
+        return get_method(self.evolution.method)
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(dataclasses.asdict(self))
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "RunConfig":
+        d = dict(d)
+        unknown = set(d) - {f.name for f in fields(cls)}
+        if unknown:
+            raise ConfigError(f"unknown configuration keys {sorted(unknown)}; see docs/evolution.md for the valid ones")
+        evo = _build(EvolutionConfig, d.pop("evolution", {}) or {}, "evolution")
+        exe = _build(ExecutorConfig, d.pop("executor", {}) or {}, "executor")
+        for key in ("reward_files", "task_files"):
+            if key in d:
+                d[key] = tuple(str(x) for x in (d[key] or ()))
+        if "task" not in d or not d["task"]:
+            raise ConfigError("no task given; pass --task NAME (see forge tasks)")
+        try:
+            return cls(**d, evolution=evo, executor=exe)
+        except TypeError as exc:
+            raise ConfigError(f"invalid run configuration: {exc}") from None
+
+
+def _build(cls: type, d: Mapping[str, Any], prefix: str) -> Any:
+    names = {f.name: f for f in fields(cls)}
+    unknown = set(d) - set(names)
+    if unknown:
+        raise ConfigError(f"unknown {prefix} keys {sorted(unknown)}; valid ones are {', '.join(names)}")
+    try:
+        return cls(**d)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"invalid {prefix} configuration: {exc}") from None
+
+
+def _plain(obj: Any) -> Any:
+    if isinstance(obj, Mapping):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+_EVO_KEYS = {f.name for f in fields(EvolutionConfig)}
+_EXE_KEYS = {f.name for f in fields(ExecutorConfig)}
+_TOP_KEYS = {f.name for f in fields(RunConfig)}
+
+
+def set_key(tree: dict[str, Any], key: str, value: Any) -> None:
+    """Set ``key`` (dotted, or a bare name of an evolution/executor field) in a nested config dict."""
+    parts = key.split(".")
+    if len(parts) == 1:
+        if parts[0] in _EVO_KEYS and parts[0] not in _TOP_KEYS:
+            parts = ["evolution", parts[0]]
+        elif parts[0] in _EXE_KEYS and parts[0] not in _TOP_KEYS:
+            parts = ["executor", parts[0]]
+    if parts[0] not in _TOP_KEYS:
+        raise ConfigError(f"unknown setting {key!r}; valid top-level keys are {', '.join(sorted(_TOP_KEYS))}")
+    node = tree
+    for p in parts[:-1]:
+        child = node.get(p)
+        if not isinstance(child, dict):
+            child = dict(child or {})
+            node[p] = child
+        node = child
+    node[parts[-1]] = value
+
+
+def parse_overrides(items: list[str] | tuple[str, ...]) -> list[tuple[str, Any]]:
+    """``key=value`` strings to (key, value); values are parsed as YAML scalars (``3``, ``1e-4``, ``true``)."""
+    out = []
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--set expects key=value, got {item!r}")
+        key, raw = item.split("=", 1)
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else ""
+        except yaml.YAMLError:
+            value = raw
+        out.append((key.strip(), value))
+    return out
+
+
+def load_config_file(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {path} does not exist; pass an existing YAML file to --config")
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config file {path} is not valid YAML ({exc}); fix the syntax") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {path} must hold a mapping of settings")
+    tree: dict[str, Any] = {}
+    for k, v in data.items():
+        if isinstance(v, dict) and k in ("evolution", "executor", "adapt", "llm", "task_options"):
+            for k2, v2 in v.items():
+                set_key(tree, f"{k}.{k2}", v2)
+        else:
+            set_key(tree, str(k), v)
+    return tree
+
+
+def resolve_config(
+    base: Mapping[str, Any] | None = None,
+    cli: Mapping[str, Any] | None = None,
+    overrides: list[str] | tuple[str, ...] = (),
+) -> RunConfig:
+    """Merge a config-file tree, explicit CLI values (dotted keys, None = not given) and ``--set`` items."""
+    tree: dict[str, Any] = _deep_copy(dict(base or {}))
+    for key, value in (cli or {}).items():
+        if value is not None:
+            set_key(tree, key, value)
+    for key, value in parse_overrides(list(overrides)):
+        set_key(tree, key, value)
+    return RunConfig.from_dict(tree)
+
+
+def _deep_copy(d: Any) -> Any:
+    if isinstance(d, dict):
+        return {k: _deep_copy(v) for k, v in d.items()}
+    if isinstance(d, list):
+        return [_deep_copy(v) for v in d]
+    return d
+
+
+def to_yaml(cfg: Mapping[str, Any]) -> str:
+    return yaml.safe_dump(_plain(cfg), sort_keys=True, default_flow_style=False)

@@ -1,0 +1,47 @@
+"""Continue a killed or interrupted run from its directory alone.
+
+Nothing is redone: individuals with ``result.json`` are finished, those with ``proposal.json`` keep
+their reward (the designer is not asked again), and the LLM designer's cache in ``RUN/llm_cache``
+answers any request it already paid for. Because every draw is derived from (seed, generation,
+child), the resumed run takes exactly the decisions the uninterrupted one would have.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from forge.evolution.config import RunConfig
+from forge.evolution.loop import LoopObserver, RunOutcome, run_evolution
+from forge.evolution.store import RunDirError, RunStore
+
+
+def load_run_config(run_dir: str | Path) -> RunConfig:
+    """The configuration a run was started with (``config.json``, minus the resolved extras)."""
+    store = RunStore(run_dir)
+    if not store.root.is_dir():
+        raise RunDirError(f"run directory {store.root} does not exist; pass the --out folder of a forge evolve run")
+    data = store.read_config()
+    data.pop("resolved", None)
+    return RunConfig.from_dict(data)
+
+
+def resume_run(
+    run_dir: str | Path,
+    *,
+    designer: Any = None,
+    executor: Any = None,
+    observer: LoopObserver | None = None,
+    trainer: Any = None,
+    executor_overrides: dict[str, Any] | None = None,
+) -> RunOutcome:
+    """Resume ``run_dir``. ``executor_overrides`` may change only where candidates run (e.g. serial -> ray),
+    never what they compute."""
+    import dataclasses
+
+    config = load_run_config(run_dir)
+    store = RunStore(run_dir)
+    store.read_state()  # a clear error when the run never started
+    if executor_overrides:
+        config = dataclasses.replace(config, executor=dataclasses.replace(config.executor, **executor_overrides))
+    return run_evolution(config, run_dir, designer=designer, executor=executor, observer=observer, trainer=trainer)

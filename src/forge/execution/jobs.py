@@ -1,0 +1,184 @@
+"""What an executor runs and what it sends back, plus the code a worker runs for one candidate.
+
+A :class:`CandidateJob` holds only plain data (names, source text, checkpoint bytes), never a path
+into the run directory: workers may live on other machines, and only the driver writes the run.
+A worker returns a payload dict (the :class:`~forge.adapt.candidate.CandidateResult` fields, with the
+checkpoint as bytes) that crosses a pipe or Ray's object store unchanged.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import random
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+from forge.adapt.candidate import CandidateResult
+from forge.adapt.checkpoint import Checkpoint
+from forge.errors import ConfigError
+
+DEFAULT_TRAINER = "forge.adapt:train_candidate"
+
+Trainer = Callable[..., CandidateResult]
+"""``train_candidate(task, reward_source, init, budget, config, *, learner, prior, seed, progress)``."""
+
+
+@dataclass(frozen=True)
+class CandidateJob:
+    id: str
+    task: str
+    reward_source: str
+    budget: int
+    learner: str
+    seed: int
+    adapt_config: Any  # an AdaptConfig (or a plain dict for test trainers)
+    init: bytes | None = None  # Checkpoint.to_bytes() of the inherited policy
+    uses_prior: bool = True
+    task_options: Mapping[str, Any] = field(default_factory=dict)
+    task_files: tuple[str, ...] = ()
+
+
+def resolve_callable(spec: str | Callable[..., Any]) -> Callable[..., Any]:
+    """A callable itself, or one named ``"package.module:attribute"``."""
+    if callable(spec):
+        return spec
+    module, _, attr = str(spec).partition(":")
+    if not module or not attr:
+        raise ConfigError(f"trainer {spec!r} must look like 'package.module:function'")
+    try:
+        return getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(f"cannot import trainer {spec!r} ({exc}); check the trainer setting") from None
+
+
+def default_device() -> str:
+    try:
+        import torch
+
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    except ImportError:  # pragma: no cover - torch is a dependency
+        return "cpu"
+
+
+def load_prior(prior_dir: str, device: str) -> Any:
+    """The skill prior; imported lazily so the loop and the test trainers run without ``forge.prior``."""
+    from forge.prior import SkillPrior  # type: ignore[import-not-found]
+
+    return SkillPrior.load(prior_dir, device)
+
+
+def set_threads(n: int | None) -> None:
+    """Match torch's intra-op threads to the cores this worker holds; oversubscribing 2 cores halves speed."""
+    if n is None:
+        return
+    n = max(1, int(n))
+    os.environ["OMP_NUM_THREADS"] = str(n)
+    try:
+        import torch
+
+        torch.set_num_threads(n)
+    except ImportError:  # pragma: no cover
+        pass
+
+
+def seed_everything(seed: int) -> None:
+    """Seed the global RNGs too, so a learner that forgets to seed its own still repeats in a worker."""
+    import numpy as np
+
+    random.seed(seed)
+    np.random.seed(seed % (2**32))
+    try:
+        import torch
+
+        torch.manual_seed(seed)
+    except ImportError:  # pragma: no cover
+        pass
+
+
+_loaded_task_files: set[str] = set()
+
+
+def _ensure_task_files(files: tuple[str, ...]) -> None:
+    from forge.tasks import load_task_file
+
+    env_files = [p for p in os.environ.get("FORGE_TASK_FILES", "").split(os.pathsep) if p]
+    for path in [*files, *env_files]:
+        if path not in _loaded_task_files:
+            load_task_file(path)
+            _loaded_task_files.add(path)
+
+
+def run_job(
+    job: CandidateJob,
+    trainer: str | Trainer,
+    prior: Any,
+    progress: Callable[[int], None] | None = None,
+) -> dict[str, Any]:
+    """Train one candidate in this process and return its payload; any exception becomes a failure.
+
+    Exceptions are caught here (not in the driver) so the traceback the designer may see is the
+    learner's own, and a candidate that raises costs nothing but itself.
+    """
+    start = time.perf_counter()
+    try:
+        from forge.tasks import get_task
+
+        _ensure_task_files(job.task_files)
+        task = get_task(job.task, **dict(job.task_options))
+        init = Checkpoint.from_bytes(job.init) if job.init is not None else None
+        seed_everything(job.seed)
+        fn = resolve_callable(trainer)
+        result = fn(
+            task, job.reward_source, init, job.budget, job.adapt_config,
+            learner=job.learner, prior=prior if job.uses_prior else None, seed=job.seed, progress=progress,
+        )
+        if not isinstance(result, CandidateResult):
+            raise TypeError(f"the trainer returned {type(result).__name__}, not a CandidateResult")
+    except Exception as exc:  # noqa: BLE001 - a candidate's failure must never end the run
+        tb = traceback.format_exc(limit=20)
+        result = CandidateResult.failure(f"{type(exc).__name__}: {exc}\n{tb}", wall_time_s=time.perf_counter() - start)
+    if not result.wall_time_s:
+        result.wall_time_s = time.perf_counter() - start
+    return result_to_payload(result)
+
+
+def result_to_payload(result: CandidateResult) -> dict[str, Any]:
+    return {
+        "fitness": float(result.fitness),
+        "checkpoint": result.checkpoint.to_bytes() if result.checkpoint is not None else None,
+        "evaluation": dict(result.evaluation),
+        "metrics": dict(result.metrics),
+        "component_stats": result.component_stats,
+        "env_steps": int(result.env_steps),
+        "wall_time_s": float(result.wall_time_s),
+        "error": result.error,
+        "worker_pid": os.getpid(),
+    }
+
+
+def payload_to_result(payload: Mapping[str, Any]) -> CandidateResult:
+    ckpt = payload.get("checkpoint")
+    fitness = float(payload.get("fitness", 0.0))
+    error = payload.get("error")
+    import math
+
+    if error is None and not math.isfinite(fitness):
+        error = f"the learner returned a non-finite fitness ({fitness})"
+    if error is not None:
+        fitness = 0.0
+    metrics = dict(payload.get("metrics") or {})
+    if "worker_pid" in payload:
+        metrics.setdefault("worker_pid", payload["worker_pid"])
+    return CandidateResult(
+        fitness=fitness,
+        checkpoint=Checkpoint.from_bytes(ckpt) if ckpt is not None and error is None else None,
+        evaluation=dict(payload.get("evaluation") or {}),
+        metrics=metrics,
+        component_stats=payload.get("component_stats") or {},
+        env_steps=int(payload.get("env_steps", 0)),
+        wall_time_s=float(payload.get("wall_time_s", 0.0)),
+        error=error,
+    )

@@ -1,0 +1,196 @@
+"""Ray executor: each candidate is a Ray task with declared CPUs/GPUs; results come back to the driver.
+
+The prior (with its buffer) is put in the object store once per executor, so workers on every node
+read it from there instead of from a shared filesystem. A task returns the candidate's payload,
+checkpoint bytes included, and the driver alone writes the run directory. Progress and start times
+flow through a tiny actor, which is also how a hung candidate is noticed and cancelled.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any, Callable, Sequence
+
+from forge.adapt.candidate import CandidateResult
+from forge.errors import ForgeError
+from forge.execution.base import EventCallback, ResultCallback
+from forge.execution.jobs import DEFAULT_TRAINER, CandidateJob, Trainer, load_prior, payload_to_result, run_job, set_threads
+
+log = logging.getLogger(__name__)
+
+
+class RayUnavailableError(ForgeError):
+    """Ray cannot be imported or the cluster cannot be reached."""
+
+
+def _import_ray() -> Any:
+    try:
+        import ray
+
+        return ray
+    except ImportError:
+        raise RayUnavailableError("the ray executor needs Ray; install it with pip install 'ray[default]'") from None
+
+
+def _task_body(job: CandidateJob, trainer: str | Trainer, prior: Any, events: Any, threads: int | None) -> dict[str, Any]:
+    """Runs inside a Ray worker: set threads from the resources this task holds, then train."""
+    import ray
+
+    held = ray.get_runtime_context().get_assigned_resources()
+    set_threads(threads if threads is not None else max(1, int(round(held.get("CPU", 1)))))
+    if prior is not None and held.get("GPU", 0) > 0 and hasattr(prior, "to"):
+        prior = prior.to("cuda")
+    # Wait for the start report to land: the driver's time limit counts from it, and a worker that
+    # dies later (a crashing candidate) may take unsent async calls with it.
+    ray.get(events.report.remote("start", job.id, 0))
+    last = [0.0]
+
+    def progress(steps: int) -> None:
+        now = time.monotonic()
+        if now - last[0] >= 0.5:
+            last[0] = now
+            events.report.remote("progress", job.id, int(steps))
+
+    return run_job(job, trainer, prior, progress)
+
+
+class _Events:
+    """Collects (kind, id, steps) reports from tasks; the driver drains it while it waits."""
+
+    def __init__(self) -> None:
+        self._items: list[tuple[str, str, int]] = []
+
+    def report(self, kind: str, ident: str, steps: int) -> None:
+        self._items.append((kind, ident, steps))
+
+    def drain(self) -> list[tuple[str, str, int]]:
+        items, self._items = self._items, []
+        return items
+
+
+class RayExecutor:
+    """Candidates as Ray tasks. Connects to ``address`` (``"auto"``, ``"ray://host:10001"``) or starts
+    a local Ray with ``local_num_cpus`` when none is running."""
+
+    name = "ray"
+
+    def __init__(
+        self,
+        trainer: str | Trainer = DEFAULT_TRAINER,
+        prior_dir: str | None = None,
+        *,
+        address: str | None = None,
+        num_cpus: float = 1.0,
+        num_gpus: float = 0.0,
+        timeout_s: float | None = None,
+        torch_threads: int | None = None,
+        local_num_cpus: int | None = None,
+        prior_loader: Callable[[str, str], Any] | None = None,
+        max_retries: int = 0,
+    ) -> None:
+        self.ray = _import_ray()
+        self.trainer = trainer
+        self.prior_dir = prior_dir
+        self.num_cpus = float(num_cpus)
+        self.num_gpus = float(num_gpus)
+        self.timeout_s = timeout_s
+        self.torch_threads = torch_threads
+        self.prior_loader = prior_loader or load_prior
+        self.max_retries = max_retries
+        self._owns_ray = False
+        if not self.ray.is_initialized():
+            try:
+                # worker stdout (MuJoCo notices, per-task prints) would break the live view; -v shows it
+                kwargs: dict[str, Any] = {"address": address, "include_dashboard": False,
+                                          "log_to_driver": logging.getLogger().isEnabledFor(logging.INFO)}
+                if address is None and local_num_cpus is not None:
+                    kwargs["num_cpus"] = local_num_cpus
+                self.ray.init(**kwargs)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                raise RayUnavailableError(
+                    f"cannot connect to Ray at {address or 'a local instance'} ({exc}); start one with `ray start --head` "
+                    "or check --ray-address"
+                ) from None
+            self._owns_ray = True
+        self._prior_ref: Any = None
+        self._events: Any = None
+        self._remote = self.ray.remote(_task_body)
+
+    def _prior(self) -> Any:
+        if self._prior_ref is None and self.prior_dir is not None:
+            self._prior_ref = self.ray.put(self.prior_loader(self.prior_dir, "cpu"))
+        return self._prior_ref
+
+    def run(self, jobs: Sequence[CandidateJob], on_result: ResultCallback, on_event: EventCallback | None = None) -> None:
+        ray = self.ray
+        if self._events is None:
+            self._events = ray.remote(num_cpus=0)(_Events).remote()
+        prior = self._prior() if any(j.uses_prior for j in jobs) else None
+        opts = {"num_cpus": self.num_cpus, "num_gpus": self.num_gpus, "max_retries": self.max_retries}
+        pending: dict[Any, CandidateJob] = {}
+        for job in jobs:
+            ref = self._remote.options(**opts).remote(
+                job, self.trainer, prior if job.uses_prior else None, self._events, self.torch_threads
+            )
+            pending[ref] = job
+        started: dict[str, float] = {}
+
+        def drain() -> None:
+            for kind, ident, steps in ray.get(self._events.drain.remote()):
+                if kind == "start":
+                    started.setdefault(ident, time.monotonic())
+                if on_event:
+                    on_event(kind, ident, steps)
+
+        try:
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+                drain()
+                for ref in done:
+                    job = pending.pop(ref)
+                    on_result(job, self._collect(ref, job, started))
+                if self.timeout_s is not None:
+                    now = time.monotonic()
+                    for ref, job in list(pending.items()):
+                        t0 = started.get(job.id)
+                        if t0 is not None and now - t0 > self.timeout_s:
+                            ray.cancel(ref, force=True)
+                            pending.pop(ref)
+                            on_result(job, CandidateResult.failure(
+                                f"the candidate exceeded its wall-clock limit of {self.timeout_s:g} s and was cancelled",
+                                wall_time_s=now - t0,
+                            ))
+            drain()  # progress reported after the last wait
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
+
+    def _collect(self, ref: Any, job: CandidateJob, started: dict[str, float]) -> CandidateResult:
+        try:
+            return payload_to_result(self.ray.get(ref))
+        except Exception as exc:  # noqa: BLE001 - worker crash, OOM kill, node loss: that candidate fails
+            t0 = started.get(job.id)
+            return CandidateResult.failure(
+                f"the candidate's Ray task failed ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})",
+                wall_time_s=0.0 if t0 is None else time.monotonic() - t0,
+            )
+
+    def close(self) -> None:
+        if self._events is not None:
+            try:
+                self.ray.kill(self._events)
+            except Exception:  # noqa: BLE001
+                pass
+            self._events = None
+        self._prior_ref = None
+        if self._owns_ray and self.ray.is_initialized():
+            self.ray.shutdown()
+            self._owns_ray = False
+
+    def __enter__(self) -> "RayExecutor":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()

@@ -1,0 +1,235 @@
+"""Serial executor: one candidate at a time, each inside a child process with a wall-clock limit.
+
+The child is a long-lived ``spawn`` worker that loads the prior once and trains candidates one
+after another (importing torch and loading the prior per candidate would cost seconds each). If a
+candidate crashes the worker (segfault, ``os._exit``, out of memory) or outlives its limit, the
+worker is killed, that one candidate is recorded as failed, and a fresh worker takes the next one.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import os
+import signal
+import time
+from typing import Any, Callable, Sequence
+
+from forge.adapt.candidate import CandidateResult
+from forge.execution.base import EventCallback, ResultCallback
+from forge.execution.jobs import (
+    DEFAULT_TRAINER,
+    CandidateJob,
+    Trainer,
+    default_device,
+    load_prior,
+    payload_to_result,
+    run_job,
+    set_threads,
+)
+
+log = logging.getLogger(__name__)
+PriorLoader = Callable[[str, str], Any]
+
+
+def _die_with_parent() -> None:
+    """Linux: have the kernel kill this worker when the driver dies (e.g. SIGKILL), so no orphan trains on."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except Exception:  # noqa: BLE001 - best effort off Linux
+        pass
+
+
+def _worker_main(conn: Any, trainer: str | Trainer, prior_dir: str | None, device: str | None,
+                 threads: int | None, prior_loader: PriorLoader | None, log_path: str | None = None) -> None:
+    _die_with_parent()
+    if log_path is not None:  # C-level chatter (MuJoCo notices) would tear the live view apart
+        fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
+        os.dup2(fd, 1)
+        os.dup2(fd, 2)
+        os.close(fd)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C belongs to the driver, which stops us cleanly
+    set_threads(threads)
+    dev = device or default_device()
+    prior: Any = None
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            return
+        if job is None:
+            return
+        last = [0.0]
+
+        def progress(steps: int, _id: str = job.id) -> None:
+            now = time.monotonic()
+            if now - last[0] >= 0.25:
+                last[0] = now
+                try:
+                    conn.send(("progress", _id, int(steps)))
+                except (BrokenPipeError, OSError):
+                    os._exit(0)
+
+        if job.uses_prior and prior is None and prior_dir is not None:
+            try:
+                prior = (prior_loader or load_prior)(prior_dir, dev)
+            except Exception as exc:  # noqa: BLE001
+                conn.send(("done", job.id, {"fitness": 0.0, "error": f"could not load the prior {prior_dir}: {exc}"}))
+                continue
+        payload = run_job(job, trainer, prior, progress)
+        try:
+            conn.send(("done", job.id, payload))
+        except (BrokenPipeError, OSError):
+            return
+
+
+class SerialExecutor:
+    """Runs candidates one after another in a child process (see the module docstring).
+
+    ``trainer`` is a callable or a ``"module:function"`` name with ``train_candidate``'s signature; it
+    must be importable in a fresh process (the ``spawn`` start method re-imports it by name).
+    """
+
+    name = "serial"
+
+    def __init__(
+        self,
+        trainer: str | Trainer = DEFAULT_TRAINER,
+        prior_dir: str | None = None,
+        *,
+        timeout_s: float | None = None,
+        torch_threads: int | None = None,
+        device: str | None = None,
+        fresh_process: bool = False,
+        prior_loader: PriorLoader | None = None,
+        capture_output: bool = True,
+    ) -> None:
+        self.trainer = trainer
+        self.prior_dir = prior_dir
+        self.timeout_s = timeout_s
+        # One thread unless told otherwise: on a shared or busy machine torch's OpenMP pool with more
+        # threads than free cores can run small ops a thousand times slower (measured here: 6 ms vs 13 s).
+        self.torch_threads = torch_threads if torch_threads is not None else 1
+        self.device = device
+        self.fresh_process = fresh_process
+        self.prior_loader = prior_loader
+        # The worker's stdout/stderr go to a log outside the run directory (only the driver writes
+        # there); a crash report quotes its last lines. ``capture_output=False`` keeps the terminal.
+        self.log_path: str | None = None
+        self._keep_log = False
+        if capture_output:
+            import tempfile
+
+            fd, self.log_path = tempfile.mkstemp(prefix="forge-worker-", suffix=".log")
+            os.close(fd)
+        self._ctx = mp.get_context("spawn")
+        self._proc: Any = None
+        self._conn: Any = None
+        import atexit
+
+        atexit.register(self._kill)  # the worker is not a daemon, so make sure it never outlives us
+
+    # --- worker lifecycle --------------------------------------------------------------------
+    def _log_tail(self, lines: int = 15) -> str:
+        if self.log_path is None or not os.path.exists(self.log_path):
+            return ""
+        with open(self.log_path, "rb") as fh:
+            fh.seek(max(0, os.path.getsize(self.log_path) - 8192))
+            tail = fh.read().decode("utf-8", "replace").splitlines()[-lines:]
+        return ("\nlast lines of the worker's output (" + self.log_path + "):\n" + "\n".join(tail)) if tail else ""
+
+    def _start(self) -> None:
+        parent, child = self._ctx.Pipe(duplex=True)
+        self._proc = self._ctx.Process(
+            target=_worker_main,
+            args=(child, self.trainer, self.prior_dir, self.device, self.torch_threads, self.prior_loader,
+                  self.log_path),
+            # Not a daemon: a candidate may start processes of its own (the reward trial and the
+            # relabeling pool do). The driver kills it on close, and the kernel if the driver dies.
+            daemon=False,
+            name="forge-candidate",
+        )
+        self._proc.start()
+        child.close()
+        self._conn = parent
+
+    def _kill(self) -> None:
+        if self._proc is not None:
+            if self._proc.is_alive():
+                self._proc.kill()
+            self._proc.join(timeout=10)
+        if self._conn is not None:
+            self._conn.close()
+        self._proc = self._conn = None
+
+    def close(self) -> None:
+        if self._proc is not None and self._proc.is_alive() and self._conn is not None:
+            try:
+                self._conn.send(None)
+                self._proc.join(timeout=5)
+            except (BrokenPipeError, OSError):
+                pass
+        self._kill()
+        if self.log_path is not None and not self._keep_log and os.path.exists(self.log_path):
+            os.unlink(self.log_path)
+
+    def __enter__(self) -> "SerialExecutor":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    # --- running -----------------------------------------------------------------------------
+    def run_one(self, job: CandidateJob, on_event: EventCallback | None = None) -> CandidateResult:
+        if self._proc is None or not self._proc.is_alive():
+            self._kill()
+            self._start()
+        start = time.monotonic()
+        deadline = None if self.timeout_s is None else start + float(self.timeout_s)
+        try:
+            self._conn.send(job)
+        except (BrokenPipeError, OSError):
+            self._kill()
+            return CandidateResult.failure("the candidate worker process died before it received the job")
+        if on_event:
+            on_event("start", job.id, 0)
+        while True:
+            try:
+                ready = self._conn.poll(0.2)
+                if ready:
+                    kind, jid, data = self._conn.recv()
+                    if kind == "progress" and on_event:
+                        on_event("progress", jid, data)
+                    elif kind == "done":
+                        if self.fresh_process:
+                            self.close()
+                        return payload_to_result(data)
+                    continue
+            except (EOFError, OSError):
+                pass  # the worker died; fall through to the liveness check
+            if not self._proc.is_alive():
+                code = self._proc.exitcode
+                self._kill()
+                self._keep_log = True  # the failure message points at it
+                return CandidateResult.failure(
+                    f"the candidate's worker process died (exit code {code}): the reward or learner crashed it"
+                    + self._log_tail(),
+                    wall_time_s=time.monotonic() - start,
+                )
+            if deadline is not None and time.monotonic() > deadline:
+                self._kill()
+                return CandidateResult.failure(
+                    f"the candidate exceeded its wall-clock limit of {self.timeout_s:g} s and was stopped",
+                    wall_time_s=time.monotonic() - start,
+                )
+
+    def run(self, jobs: Sequence[CandidateJob], on_result: ResultCallback, on_event: EventCallback | None = None) -> None:
+        """Run ``jobs`` in order; ``on_result(job, result)`` is called in the driver after each one."""
+        try:
+            for job in jobs:
+                on_result(job, self.run_one(job, on_event))
+        except BaseException:
+            self._kill()  # Ctrl-C or a driver error: the in-flight candidate is simply not recorded
+            raise

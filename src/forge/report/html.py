@@ -1,0 +1,161 @@
+"""``report.html``: one self-contained page per run (the plot is embedded, no network needed).
+
+Sections: summary and costs, the fitness plot, a table of every individual, the lineage tree as an
+indented list (children under the individual whose policy they inherited), and the winning reward
+sequence with unified diffs between consecutive rewards, which is how a reader sees the curriculum.
+"""
+
+from __future__ import annotations
+
+import base64
+import difflib
+from html import escape
+from pathlib import Path
+from typing import Any
+
+from forge.evolution.store import RunStore, parse_id
+from forge.io import atomic_write_bytes, atomic_write_text
+from forge.report.plots import fitness_plot_png
+
+CSS = """
+body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1100px;color:#222}
+table{border-collapse:collapse;font-size:13px}td,th{border:1px solid #ccc;padding:3px 7px;text-align:left}
+th{background:#f2f2f2}tr.failed td{color:#a00}tr.win td{background:#fff7d6}
+pre{background:#f7f7f7;padding:8px;overflow-x:auto;font-size:12px}
+.add{color:#070}.del{color:#a00}.hunk{color:#06c}ul.tree{font-family:monospace;font-size:13px}
+"""
+
+
+def _f(x: Any) -> str:
+    return "-" if x is None else f"{float(x):.4g}"
+
+
+def _diff_html(a: str, b: str, name_a: str, name_b: str) -> str:
+    lines = []
+    for line in difflib.unified_diff(a.splitlines(), b.splitlines(), name_a, name_b, lineterm=""):
+        cls = "add" if line.startswith("+") and not line.startswith("+++") else \
+              "del" if line.startswith("-") and not line.startswith("---") else \
+              "hunk" if line.startswith("@@") else ""
+        lines.append(f'<span class="{cls}">{escape(line)}</span>' if cls else escape(line))
+    return "<pre>" + ("\n".join(lines) or "(identical)") + "</pre>"
+
+
+def individuals(store: RunStore) -> list[dict[str, Any]]:
+    rows = []
+    for ident in store.individual_ids():
+        lineage = store.read_lineage(ident) if (store.ind(ident) / "lineage.json").is_file() else {}
+        result = store.read_result(ident) if store.has_result(ident) else None
+        ev = (result or {}).get("evaluation") or {}
+        rows.append({
+            "id": ident, "generation": parse_id(ident)[0], "island": lineage.get("island"),
+            "operator": lineage.get("operator"), "reward_parents": lineage.get("reward_parents") or [],
+            "init_from": lineage.get("init_from"),
+            "fitness": None if result is None else result["fitness"],
+            "error": None if result is None else result.get("error"),
+            "mean_length": ev.get("mean_length"), "env_steps": None if result is None else result.get("env_steps"),
+            "done": result is not None,
+        })
+    return rows
+
+
+def lineage_tree_html(rows: list[dict[str, Any]], winners: set[str]) -> str:
+    """Nested lists: roots are individuals that started from π0 / scratch; children inherited from them."""
+    kids: dict[str | None, list[dict[str, Any]]] = {}
+    for r in rows:
+        kids.setdefault(r["init_from"], []).append(r)
+
+    def item(r: dict[str, Any]) -> str:
+        label = f"{r['id']} · {r['operator'] or '?'} · fitness {'failed' if r['error'] else _f(r['fitness'])}"
+        if r["id"] in winners:
+            label = f"<b>{escape(label)} ★</b>"
+        else:
+            label = escape(label)
+        sub = kids.get(r["id"], [])
+        inner = "<ul>" + "".join(item(k) for k in sub) + "</ul>" if sub else ""
+        return f"<li>{label}{inner}</li>"
+
+    return '<ul class="tree">' + "".join(item(r) for r in kids.get(None, [])) + "</ul>"
+
+
+def build_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
+    """Write ``report.html`` and ``fitness.png`` into the run directory (or ``out``); return the HTML path."""
+    store = RunStore(run_dir)
+    config = store.read_config()
+    state = store.read_state()
+    gens = store.read_generations()
+    rows = individuals(store)
+    win = store.read_winning_lineage() or {}
+    winners = set(win.get("lineage", []))
+    evo = config.get("evolution", {})
+    title = f"{config.get('task')} · {evo.get('method')} · seed {evo.get('seed')}"
+    png = fitness_plot_png(gens, title)
+    html_path = Path(out) if out else store.root / "report.html"
+    atomic_write_bytes(html_path.parent / "fitness.png", png)
+    costs = state.get("costs", {})
+    tokens = costs.get("llm_tokens", {})
+
+    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>FORGE · {escape(title)}</title>"
+             f"<style>{CSS}</style></head><body><h1>FORGE run: {escape(title)}</h1>"]
+    parts.append("<table>")
+    for k, v in (
+        ("status", state.get("status")),
+        ("generations done", f"{state.get('generation')} / {evo.get('generations')}"),
+        ("population × islands × capacity", f"{evo.get('population')} × {evo.get('islands')} × {evo.get('capacity')}"),
+        ("budget per individual", f"{evo.get('budget'):,} env steps" if evo.get("budget") else "-"),
+        ("designer", config.get("designer")),
+        ("best fitness", f"{_f(win.get('fitness'))} ({win.get('id', '-')})"),
+        ("env steps (candidates + pretraining)",
+         f"{costs.get('total_env_steps', 0):,} ({costs.get('candidate_env_steps', 0):,} + {costs.get('pretraining_env_steps', 0):,})"),
+        ("wall time", f"{costs.get('wall_time_s', 0):.0f} s"),
+        ("LLM tokens", ", ".join(f"{k2} {v2:,}" for k2, v2 in tokens.items()) or "0"),
+        ("failed candidates", costs.get("failed_candidates", 0)),
+    ):
+        parts.append(f"<tr><th>{escape(k)}</th><td>{escape(str(v))}</td></tr>")
+    parts.append("</table>")
+    parts.append("<h2>Fitness per generation</h2>")
+    parts.append(f"<img alt='fitness per generation' src='data:image/png;base64,{base64.b64encode(png).decode()}'>")
+    if gens:
+        parts.append("<table><tr><th>generation</th><th>best</th><th>mean</th><th>best so far</th>"
+                     "<th>accepted</th><th>failed</th><th>migration</th></tr>")
+        for g in gens:
+            parts.append(f"<tr><td>{g['generation']}</td><td>{_f(g.get('best'))}</td><td>{_f(g.get('mean'))}</td>"
+                         f"<td>{_f(g.get('best_so_far'))}</td><td>{g.get('accepted')}</td><td>{g.get('failed')}</td>"
+                         f"<td>{'yes' if g.get('migration') else '-'}</td></tr>")
+        parts.append("</table>")
+
+    parts.append("<h2>Individuals</h2><table><tr><th>id</th><th>gen</th><th>island</th><th>operator</th>"
+                 "<th>fitness</th><th>mean episode length</th><th>reward parents</th><th>policy from</th>"
+                 "<th>env steps</th><th>error</th></tr>")
+    for r in rows:
+        cls = "failed" if r["error"] else ("win" if r["id"] in winners else "")
+        err = (r["error"] or "").splitlines()[0][:160] if r["error"] else ""
+        parts.append(
+            f"<tr class='{cls}'><td>{r['id']}</td><td>{r['generation']}</td><td>{r['island']}</td>"
+            f"<td>{escape(str(r['operator']))}</td><td>{'failed' if r['error'] else _f(r['fitness'])}</td>"
+            f"<td>{_f(r['mean_length'])}</td><td>{escape(', '.join(r['reward_parents']) or '-')}</td>"
+            f"<td>{escape(r['init_from'] or 'π0 / scratch')}</td><td>{r['env_steps'] if r['env_steps'] is not None else '-'}</td>"
+            f"<td>{escape(err) if r['done'] else 'not finished'}</td></tr>")
+    parts.append("</table>")
+
+    parts.append("<h2>Lineage tree</h2><p>Each individual is listed under the one whose policy it inherited; "
+                 "★ marks the winning lineage.</p>")
+    parts.append(lineage_tree_html(rows, winners))
+
+    parts.append("<h2>Winning reward sequence</h2>")
+    seq = win.get("lineage", [])
+    if not seq:
+        parts.append("<p>No successful individual yet.</p>")
+    prev: tuple[str, str] | None = None
+    for n, ident in enumerate(seq):
+        src = store.reward_source(ident)
+        fit = next((r["fitness"] for r in rows if r["id"] == ident), None)
+        parts.append(f"<h3>{n}. {ident} (fitness {_f(fit)})</h3>")
+        if prev is None:
+            parts.append(f"<pre>{escape(src)}</pre>")
+        else:
+            parts.append(_diff_html(prev[1], src, prev[0], ident))
+            parts.append(f"<details><summary>full source</summary><pre>{escape(src)}</pre></details>")
+        prev = (ident, src)
+    parts.append("</body></html>")
+    atomic_write_text(html_path, "\n".join(parts))
+    return html_path
