@@ -11,6 +11,7 @@ import typer
 
 def register(app: typer.Typer) -> None:
     from forge.cli import _guard, out
+    from forge.cli import out as stdout
 
     @app.command("evaluate")
     def evaluate_command(
@@ -46,6 +47,30 @@ def register(app: typer.Typer) -> None:
                 )
                 if video is not None:
                     out.print(f"video: {payload['video']}")
+
+        _guard(run)
+
+    @app.command("collect")
+    def collect_command(
+        source: Path = typer.Argument(..., help="A run directory (its fittest policy), an individual's folder or a checkpoint."),
+        task: str = typer.Option(..., "--task", help="Task whose env the episodes are recorded in."),
+        episodes: int = typer.Option(10, "--episodes", help="Episodes to record."),
+        out: Path = typer.Option(..., "--out", help="Output .npz (what `forge pretrain --expert FILE.npz` reads)."),
+        seed: int = typer.Option(0, "--seed", help="Reset seed of the first episode."),
+        device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
+    ) -> None:
+        """Record episodes of a trained policy, with every reward input, as expert data for pretraining."""
+
+        def run() -> None:
+            from forge.adapt.config import resolve_device
+            from forge.adapt.policy import policy_from_any
+            from forge.prior import collect_episodes
+            from forge.tasks import get_task
+
+            spec = get_task(task)
+            policy, _meta = policy_from_any(str(source), spec, resolve_device(device))
+            path = collect_episodes(spec, policy, episodes, seed, out)
+            stdout.print(f"wrote {episodes} episode(s) of {spec.name} to {path}")
 
         _guard(run)
 

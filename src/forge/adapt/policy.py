@@ -66,12 +66,26 @@ def skill_policy(actor: torch.nn.Module, z_hat: torch.Tensor, task: TaskSpec, de
     return act
 
 
-def policy_from_any(path: str, task: TaskSpec, device: str = "cpu") -> tuple[Policy, dict[str, Any]]:
-    """Load a checkpoint folder (or an individual folder containing ``checkpoint/``)."""
+def resolve_checkpoint_dir(path: str) -> "Path":
+    """A checkpoint folder from a checkpoint, an individual's folder, or a run (its fittest individual)."""
     from pathlib import Path
 
     p = Path(path)
+    if (p / "state.json").is_file():  # a run directory: take the fittest individual
+        from forge.evolution.store import RunStore
+
+        store = RunStore(p)
+        best = store.best()
+        if best is None:
+            raise ForgeError(f"run {p} has no successful individual yet, so there is no policy to load")
+        p = store.ind(best[0])
     if (p / "checkpoint").is_dir():
         p = p / "checkpoint"
+    return p
+
+
+def policy_from_any(path: str, task: TaskSpec, device: str = "cpu") -> tuple[Policy, dict[str, Any]]:
+    """Load a policy from a checkpoint folder, an individual's folder or a run directory."""
+    p = resolve_checkpoint_dir(path)
     ckpt = Checkpoint.load(p, device)
     return load_policy(ckpt, task, device), ckpt.meta

@@ -22,8 +22,9 @@ SAC_KIND = "sb3-sac"
 
 def make_sac(env, config: AdaptConfig, seed: int, device: str, learning_starts: int):
     from stable_baselines3 import SAC
+    from stable_baselines3.common.logger import Logger
 
-    return SAC(
+    model = SAC(
         "MlpPolicy",
         env,
         learning_rate=config.sac_lr,
@@ -36,6 +37,9 @@ def make_sac(env, config: AdaptConfig, seed: int, device: str, learning_starts: 
         device=device,
         verbose=0,
     )
+    # SB3's default logger makes a fresh folder under /tmp on every learn(); FORGE logs its own metrics
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 def sac_checkpoint(model, task: TaskSpec, config: AdaptConfig, env_steps: int) -> Checkpoint:
