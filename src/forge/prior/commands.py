@@ -1,0 +1,68 @@
+"""``forge pretrain`` and ``forge coverage``: thin wrappers over :mod:`forge.prior`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    from forge.cli import _guard, out
+
+    @app.command("pretrain")
+    def pretrain_command(
+        embodiment: str = typer.Option(..., "--embodiment", "-e", help="Embodiment to pretrain: cheetah, humanoid, adroit or a registered one."),
+        out_dir: Path = typer.Option(..., "--out", "-o", help="Prior directory (created; a killed run resumes here)."),
+        preset: str = typer.Option("cpu", "--preset", help="cpu (small nets, minutes on 2 cores) or paper (GPU sizes)."),
+        explore_steps: Optional[int] = typer.Option(None, "--explore-steps", help="RND exploration env steps."),
+        train_steps: Optional[int] = typer.Option(None, "--train-steps", help="HILP + SF gradient steps."),
+        buffer: str = typer.Option("rnd", "--buffer", help="rnd, expert or rnd+expert."),
+        expert: Optional[str] = typer.Option(None, "--expert", help="Minari dataset id or directory, or a .npz of episodes."),
+        expert_episodes: Optional[int] = typer.Option(None, "--expert-episodes", help="How many expert episodes to use (default 100)."),
+        seed: Optional[int] = typer.Option(None, "--seed", help="Random seed."),
+        device: Optional[str] = typer.Option(None, "--device", help="auto, cpu or cuda[:N]."),
+        overrides: Optional[List[str]] = typer.Option(None, "--set", help="Override any PriorConfig field: key=value (repeatable)."),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    ) -> None:
+        """Pretrain a skill prior: RND exploration, optional expert data, then HILP features + SF agent."""
+        from forge.prior import PriorConfig, pretrain
+
+        def run() -> None:
+            given = {k: v for k, v in dict(explore_steps=explore_steps, train_steps=train_steps, seed=seed, device=device).items() if v is not None}
+            cfg = PriorConfig.preset(preset).with_strings(list(overrides or [])).replace(**given)
+            prior = pretrain(embodiment, cfg, out_dir, buffer_variant=buffer, expert=expert,
+                             expert_episodes=expert_episodes, progress=not quiet)
+            t = prior.manifest.get("training", {})
+            out.print(
+                f"prior for [bold]{embodiment}[/] written to {out_dir}: {len(prior.buffer)} transitions, "
+                f"{prior.buffer.num_episodes} episodes, {t.get('train', {}).get('grad_steps', 0)} gradient steps"
+            )
+
+        _guard(run)
+
+    @app.command("coverage")
+    def coverage_command(
+        prior: Path = typer.Argument(..., help="Prior directory written by forge pretrain."),
+        as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
+    ) -> None:
+        """Episodes, successes and extremes (max door hinge, max torso height) of a prior's buffer."""
+        from rich.table import Table
+
+        from forge.prior.coverage import prior_coverage
+
+        report = _guard(lambda: prior_coverage(prior))
+        if as_json:
+            print(json.dumps(report, indent=2))
+            return
+        rows = report["sources"]
+        extra = [k for k in next(iter(rows.values())) if k not in ("episodes", "transitions", "successes")]
+        table = Table(title=f"buffer coverage: {report['embodiment']} ({report.get('buffer_variant')})")
+        for col in ("buffer", "episodes", "transitions", "successes", *extra):
+            table.add_column(col)
+        for name, row in rows.items():
+            table.add_row(name, *[("-" if row[c] is None else f"{row[c]:.3f}" if isinstance(row[c], float) else str(row[c]))
+                                  for c in ("episodes", "transitions", "successes", *extra)])
+        out.print(table)

@@ -1,0 +1,156 @@
+"""Pretraining settings as one frozen dataclass with two presets.
+
+``cpu`` keeps the networks small so that exploration plus pretraining of the cheetah prior takes
+minutes on two shared cores; ``paper`` uses the reference paper's sizes (hidden 1024, batch 1024,
+1M gradient steps) and is meant for a GPU. Every field can be overridden by name, and the fully
+resolved config is written into the prior directory so a prior always says how it was made.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+from forge.errors import ConfigError
+
+BUFFER_VARIANTS = ("rnd", "expert", "rnd+expert")
+
+
+@dataclass(frozen=True)
+class PriorConfig:
+    """Hyperparameters of exploration (RND + TD3), HILP features and the successor-feature agent."""
+
+    preset: str = "cpu"
+    seed: int = 0
+    device: str = "auto"  # "auto" -> cuda when available, else cpu
+    threads: int = 0  # torch CPU threads; 0 -> the cores this process may use
+
+    # --- networks
+    feature_dim: int = 50
+    hidden_dim: int = 256  # actor, psi and phi hidden width
+    phi_hidden_dim: int = 256
+
+    # --- HILP features
+    phi_lr: float = 5e-4
+    phi_tau: float = 0.005
+    expectile: float = 0.5
+    p_future_goal: float = 0.625
+    geom_p: float = 0.99
+    phi_mean_momentum: float = 0.005  # EMA rate of the feature mean mu (frozen at the end)
+
+    # --- successor features / actor
+    lr: float = 3e-4
+    sf_tau: float = 0.01
+    gamma: float = 0.98
+    noise_std: float = 0.2
+    noise_clip: float = 0.3
+    actor_update_every: int = 2  # TD3's delayed actor update
+    cov_refresh: int = 1000
+    cov_samples: int = 10_000
+    batch_size: int = 256
+    train_steps: int = 10_000
+
+    # --- RND exploration
+    explore_steps: int = 30_000
+    seed_steps: int = 4000
+    explore_hidden_dim: int = 256
+    explore_lr: float = 3e-4
+    explore_batch_size: int = 256
+    explore_update_every: int = 1  # gradient steps happen every this many env steps (after seed_steps)
+    explore_gamma: float = 0.99
+    explore_noise_std: float = 0.2
+    rnd_hidden: int = 256
+    rnd_out: int = 128
+    rnd_lr: float = 1e-4
+    obs_clip: float = 5.0
+
+    # --- expert data
+    expert_episodes: int = 100
+
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def preset_names(cls) -> tuple[str, ...]:
+        return tuple(PRESETS)
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> "PriorConfig":
+        """The named preset with ``overrides`` applied (unknown names raise :class:`ConfigError`)."""
+        if name not in PRESETS:
+            raise ConfigError(f"unknown prior preset {name!r}; choose one of {', '.join(PRESETS)}")
+        return cls(preset=name, **PRESETS[name]).replace(**overrides)
+
+    def replace(self, **overrides: Any) -> "PriorConfig":
+        names = {f.name for f in dataclasses.fields(self)}
+        bad = sorted(set(overrides) - names)
+        if bad:
+            raise ConfigError(f"unknown prior setting(s) {', '.join(bad)}; valid settings are {', '.join(sorted(names))}")
+        cfg = dataclasses.replace(self, **overrides)
+        cfg.validate()
+        return cfg
+
+    def with_strings(self, assignments: list[str] | tuple[str, ...]) -> "PriorConfig":
+        """Apply ``key=value`` strings (the CLI's ``--set``), converting each value to the field's type."""
+        types = {f.name: f.type for f in dataclasses.fields(self)}
+        overrides: dict[str, Any] = {}
+        for item in assignments:
+            if "=" not in item:
+                raise ConfigError(f"--set expects key=value, got {item!r}")
+            key, raw = (s.strip() for s in item.split("=", 1))
+            if key not in types or key == "extra":
+                raise ConfigError(f"unknown prior setting {key!r}; valid settings are {', '.join(sorted(types))}")
+            kind = str(types[key])
+            try:
+                overrides[key] = int(raw) if kind == "int" else float(raw) if kind == "float" else raw
+            except ValueError:
+                raise ConfigError(f"setting {key} needs a {kind}, got {raw!r}") from None
+        return self.replace(**overrides)
+
+    def validate(self) -> None:
+        if self.feature_dim < 1 or self.hidden_dim < 1 or self.batch_size < 2:
+            raise ConfigError("feature_dim, hidden_dim must be >= 1 and batch_size >= 2")
+        for name in ("p_future_goal", "expectile"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
+        if not 0.0 < self.geom_p < 1.0:
+            raise ConfigError(f"geom_p must lie strictly between 0 and 1, got {self.geom_p}")
+        if not 0.0 < self.gamma < 1.0:
+            raise ConfigError(f"gamma must lie strictly between 0 and 1, got {self.gamma}")
+        if self.explore_steps < 0 or self.train_steps < 0:
+            raise ConfigError("explore_steps and train_steps must be >= 0")
+        if self.device not in ("auto", "cpu") and not self.device.startswith("cuda"):
+            raise ConfigError(f"device must be auto, cpu or cuda[:N], got {self.device!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["extra"] = dict(self.extra)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "PriorConfig":
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})
+
+    def resolved_device(self) -> str:
+        import torch
+
+        if self.device == "auto":
+            return "cuda" if torch.cuda.is_available() else "cpu"
+        if self.device.startswith("cuda") and not torch.cuda.is_available():
+            raise ConfigError(f"device {self.device!r} was asked for but CUDA is not available; use --set device=cpu")
+        return self.device
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "cpu": dict(
+        hidden_dim=256, phi_hidden_dim=256, batch_size=256, lr=3e-4, phi_lr=5e-4, sf_tau=0.01,
+        explore_steps=30_000, train_steps=10_000, explore_hidden_dim=256, rnd_hidden=256, rnd_out=128,
+        explore_batch_size=256, cov_samples=10_000, explore_update_every=2,
+    ),
+    "paper": dict(
+        hidden_dim=1024, phi_hidden_dim=1024, batch_size=1024, lr=1e-4, phi_lr=5e-4, sf_tau=0.01,
+        explore_steps=1_000_000, train_steps=1_000_000, explore_hidden_dim=1024, rnd_hidden=1024,
+        rnd_out=512, explore_batch_size=1024, cov_samples=10_000,
+    ),
+}

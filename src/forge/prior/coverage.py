@@ -1,0 +1,85 @@
+"""What a prior's buffer covers: the reference paper's appendix-C table for our buffers.
+
+Per episode source (``rnd``, ``expert``) and in total: episodes, transitions, successes and the
+embodiment's headline extreme. Success definitions:
+
+- adroit: the episode reaches a door hinge angle >= 1.35 rad (the task's success condition);
+- humanoid: the episode *stood up*: it started low (torso below 0.5 m, a supine start) and reached a
+  torso height >= 1.2 m (upright standing is about 1.4 m); upright starts never count, whatever
+  they do. The max torso height over all episodes is reported too;
+- cheetah: no success state; the max forward velocity is reported.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from forge.prior.buffer import EpisodeBuffer
+
+DOOR_OPEN_RAD = 1.35
+HUMANOID_UP_M = 1.2
+HUMANOID_LOW_START_M = 0.5
+
+
+def _per_episode(buffer: EpisodeBuffer, embodiment: str) -> tuple[np.ndarray | None, dict[str, np.ndarray]]:
+    """(success per episode or None, name -> per-episode max of the headline quantities)."""
+    nxt = buffer.next_observations
+    eps = buffer.episodes()
+    starts = np.asarray([e.start for e in eps], np.int64)
+
+    def ep_max(x: np.ndarray) -> np.ndarray:
+        if len(eps) == 0:
+            return np.zeros(0)
+        return np.maximum.reduceat(np.asarray(x, np.float64), starts)
+
+    if embodiment == "adroit":
+        fields = buffer.fields
+        hinge = fields["door_hinge"] if "door_hinge" in fields else nxt[:, 28]
+        hinge = np.where(np.isfinite(hinge), hinge, nxt[:, 28])
+        m = ep_max(hinge)
+        return m >= DOOR_OPEN_RAD, {"max_door_hinge": m}
+    if embodiment == "humanoid":
+        m = ep_max(nxt[:, 0])
+        start = np.asarray(buffer.observations[starts, 0]) if len(eps) else np.zeros(0)
+        return (m >= HUMANOID_UP_M) & (start < HUMANOID_LOW_START_M), {"max_torso_height": m}
+    if embodiment == "cheetah":
+        return None, {"max_forward_velocity": ep_max(nxt[:, 8])}
+    return None, {}
+
+
+def coverage(buffer: EpisodeBuffer, embodiment: str) -> dict[str, Any]:
+    """Rows per source plus ``all``; JSON-ready."""
+    success, extremes = _per_episode(buffer, embodiment)
+    eps = buffer.episodes()
+    sources = np.asarray([e.source for e in eps])
+    lengths = np.asarray([e.length for e in eps], np.int64)
+    rows: dict[str, dict[str, Any]] = {}
+    for name in [*sorted(set(sources.tolist())), "all"]:
+        sel = np.ones(len(eps), bool) if name == "all" else sources == name
+        row: dict[str, Any] = {"episodes": int(sel.sum()), "transitions": int(lengths[sel].sum())}
+        row["successes"] = None if success is None else int(success[sel].sum())
+        for k, v in extremes.items():
+            row[k] = float(v[sel].max()) if sel.any() else None
+        rows[name] = row
+    return {"embodiment": embodiment, "sources": rows}
+
+
+def prior_coverage(prior_dir: str | Path) -> dict[str, Any]:
+    """Coverage of a prior directory's buffer (reads only the manifest and the memory-mapped buffer)."""
+    from forge.io import read_json
+    from forge.prior.artifact import MANIFEST, PriorNotFoundError
+
+    prior_dir = Path(prior_dir)
+    if not (prior_dir / MANIFEST).is_file():
+        raise PriorNotFoundError(
+            f"{prior_dir} holds no skill prior (no {MANIFEST}); create one with `forge pretrain --embodiment E --out {prior_dir}`"
+        )
+    m = read_json(prior_dir / MANIFEST)
+    buf = EpisodeBuffer.load(prior_dir / m.get("buffer", "buffer"), mmap=True)
+    out = coverage(buf, m["embodiment"])
+    out["prior"] = str(prior_dir)
+    out["buffer_variant"] = m.get("buffer_variant")
+    return out

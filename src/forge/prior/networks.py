@@ -1,0 +1,200 @@
+"""Networks of the skill prior.
+
+Twin networks (the two HILP feature nets, the twin successor-feature critics, the exploration
+agent's twin critic) are one *ensemble* module whose weights carry a leading ensemble axis and run
+as one batched matmul (``torch.baddbmm``). On two CPU cores this is what separates a usable learner
+from a slow one (DESIGN §12): two separate modules cost two kernel launches per layer and twice the
+Python overhead.
+
+Every network owns a fixed observation normaliser (``obs_loc``/``obs_scale`` buffers, saved with the
+weights). Pretraining sets it from buffer statistics; downstream code then passes raw observations
+and gets the same outputs, because the normaliser travels inside the checkpoint.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def _orthogonal(weight: torch.Tensor, gain: float = 1.0) -> None:
+    """Orthogonal init for (E, in, out) ensemble weights, one member at a time."""
+    with torch.no_grad():
+        for k in range(weight.shape[0]):
+            w = torch.empty(weight.shape[2], weight.shape[1])
+            nn.init.orthogonal_(w, gain=gain)
+            weight[k].copy_(w.t())
+
+
+class EnsembleLinear(nn.Module):
+    """``E`` independent linear layers applied to an (E, B, in) batch in one ``baddbmm``."""
+
+    def __init__(self, n: int, d_in: int, d_out: int, gain: float = 1.0):
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(n, d_in, d_out))
+        self.bias = nn.Parameter(torch.zeros(n, 1, d_out))
+        _orthogonal(self.weight, gain)
+
+    def forward(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
+        if member is not None:
+            return torch.baddbmm(self.bias[member : member + 1], x, self.weight[member : member + 1])
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class EnsembleLayerNorm(nn.Module):
+    def __init__(self, n: int, dim: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(n, 1, dim))
+        self.bias = nn.Parameter(torch.zeros(n, 1, dim))
+
+    def forward(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
+        w, b = (self.weight, self.bias) if member is None else (self.weight[member : member + 1], self.bias[member : member + 1])
+        return F.layer_norm(x, x.shape[-1:]) * w + b
+
+
+class EnsembleMLP(nn.Module):
+    """in -> hidden (LayerNorm, tanh) -> hidden (ReLU) -> out, for ``n`` members at once.
+
+    The LayerNorm + tanh input layer bounds the first activations whatever the input scale, which is
+    what kept TD learning stable with γ = 0.98 in the prototype (DESIGN §12).
+    """
+
+    def __init__(self, n: int, d_in: int, hidden: int, d_out: int, out_gain: float = 1.0):
+        super().__init__()
+        self.n = n
+        self.l1 = EnsembleLinear(n, d_in, hidden)
+        self.ln = EnsembleLayerNorm(n, hidden)
+        self.l2 = EnsembleLinear(n, hidden, hidden, gain=math.sqrt(2))
+        self.l3 = EnsembleLinear(n, hidden, d_out, gain=out_gain)
+
+    def forward(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
+        """``x`` is (B, in) (shared by every member) or (E, B, in); returns (E, B, out).
+
+        With ``member`` set only that member runs (shape (1, B, out)), at 1/E of the cost.
+        """
+        if x.dim() == 2:
+            x = x.unsqueeze(0).expand(self.n if member is None else 1, -1, -1)
+        h = torch.tanh(self.ln(self.l1(x, member), member))
+        h = F.relu(self.l2(h, member))
+        return self.l3(h, member)
+
+
+class _Normalised(nn.Module):
+    def __init__(self, obs_dim: int):
+        super().__init__()
+        self.register_buffer("obs_loc", torch.zeros(obs_dim))
+        self.register_buffer("obs_scale", torch.ones(obs_dim))
+
+    def set_normaliser(self, loc: torch.Tensor, scale: torch.Tensor) -> None:
+        with torch.no_grad():
+            self.obs_loc.copy_(torch.as_tensor(loc, dtype=torch.float32))
+            self.obs_scale.copy_(torch.as_tensor(scale, dtype=torch.float32).clamp_min(1e-3))
+
+    def norm(self, obs: torch.Tensor) -> torch.Tensor:
+        return ((obs - self.obs_loc) / self.obs_scale).clamp(-10.0, 10.0)
+
+
+class FeatureNet(_Normalised):
+    """HILP feature map φ: S -> R^d; with ``n_nets`` > 1 it holds that many independent φ's.
+
+    ``forward`` returns (B, d) for one net and (n_nets, B, d) otherwise.
+    """
+
+    def __init__(self, obs_dim: int, feature_dim: int = 50, hidden: int = 256, n_nets: int = 1):
+        super().__init__(obs_dim)
+        self.obs_dim, self.feature_dim, self.hidden, self.n_nets = obs_dim, feature_dim, hidden, n_nets
+        self.net = EnsembleMLP(n_nets, obs_dim, hidden, feature_dim)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        out = self.net(self.norm(obs))
+        return out[0] if self.n_nets == 1 else out
+
+    def forward_member(self, obs: torch.Tensor, k: int = 0) -> torch.Tensor:
+        """φ_k(obs) alone, (B, d)."""
+        return self.net(self.norm(obs), member=k)[0]
+
+    def member(self, k: int) -> "FeatureNet":
+        """A one-net copy of member ``k`` (what the prior keeps as φ)."""
+        one = FeatureNet(self.obs_dim, self.feature_dim, self.hidden, 1).to(self.obs_loc.device)
+        src = self.state_dict()
+        one.load_state_dict({key: (v[k : k + 1] if key.startswith("net.") else v) for key, v in src.items()})
+        return one
+
+
+class Actor(_Normalised):
+    """Skill-conditioned deterministic policy μ(s, z) -> action in [-1, 1]."""
+
+    def __init__(self, obs_dim: int, act_dim: int, z_dim: int, hidden: int = 256):
+        super().__init__(obs_dim)
+        self.obs_dim, self.act_dim, self.z_dim, self.hidden = obs_dim, act_dim, z_dim, hidden
+        self.net = EnsembleMLP(1, obs_dim + z_dim, hidden, act_dim, out_gain=0.01)
+
+    def forward(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.net(torch.cat([self.norm(obs), z], dim=-1))[0])
+
+
+class SuccessorFeatures(_Normalised):
+    """Twin successor features ψ_k(s, a, z) ∈ R^d plus a scalar residual head, as one ensemble.
+
+    ``forward`` returns (n_critics, B, z_dim + 1): columns ``[:z_dim]`` are ψ, the last column is the
+    residual critic Q_res used only by downstream fine-tuning (its output weights start at zero, so a
+    fresh head predicts 0 and pretraining losses never touch it).
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, z_dim: int, hidden: int = 256, n_critics: int = 2):
+        super().__init__(obs_dim)
+        self.obs_dim, self.act_dim, self.z_dim, self.hidden, self.n_critics = obs_dim, act_dim, z_dim, hidden, n_critics
+        self.net = EnsembleMLP(n_critics, obs_dim + act_dim + z_dim, hidden, z_dim + 1)
+        with torch.no_grad():
+            self.net.l3.weight[:, :, -1].zero_()
+            self.net.l3.bias[:, :, -1].zero_()
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([self.norm(obs), action, z], dim=-1))
+
+    def psi(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        return self(obs, action, z)[..., : self.z_dim]
+
+
+class Critic(_Normalised):
+    """Twin scalar Q(s, a) for the exploration agent (one ensemble)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: int = 256, n_critics: int = 2):
+        super().__init__(obs_dim)
+        self.net = EnsembleMLP(n_critics, obs_dim + act_dim, hidden, 1)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([self.norm(obs), action], dim=-1))[..., 0]
+
+
+class PlainActor(_Normalised):
+    """Deterministic policy π(s) of the exploration agent."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: int = 256):
+        super().__init__(obs_dim)
+        self.net = EnsembleMLP(1, obs_dim, hidden, act_dim, out_gain=0.01)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.net(self.norm(obs))[0])
+
+
+@torch.no_grad()
+def polyak(target: nn.Module, source: nn.Module, tau: float) -> None:
+    """target <- (1 - tau) target + tau source, for every parameter, in one fused call."""
+    t = [p for p in target.parameters()]
+    s = [p for p in source.parameters()]
+    torch._foreach_lerp_(t, s, tau)
+
+
+def make_adam(params, lr: float) -> torch.optim.Optimizer:
+    """Adam with the fastest implementation this torch offers for the parameters' device."""
+    params = list(params)
+    for kwargs in ({"fused": True}, {"foreach": True}, {}):
+        try:
+            return torch.optim.Adam(params, lr=lr, **kwargs)
+        except (RuntimeError, TypeError, ValueError):
+            continue
+    return torch.optim.Adam(params, lr=lr)

@@ -1,0 +1,266 @@
+"""Pretraining a skill prior: explore -> expert -> train, each phase resumable.
+
+Phase outputs live in the prior directory: ``explore/`` (the RND buffer), ``expert/`` (demonstrations
+turned into a buffer) and finally the artifact itself (``manifest.json`` last). A phase whose
+directory is complete (its ``buffer.json`` exists) is skipped on the next call, so a run killed
+during training continues from the finished buffers instead of exploring again.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from forge.errors import ForgeError
+from forge.io import atomic_write_json, atomic_write_text, read_json
+from forge.prior.artifact import MANIFEST, SkillPrior
+from forge.prior.buffer import EpisodeBuffer, TorchTransitions
+from forge.prior.config import BUFFER_VARIANTS, PriorConfig
+from forge.prior.hilp import HILP
+from forge.prior.rnd import _Bar, explore
+from forge.prior.sf import SFAgent
+from forge.prior.recording import unit_action_scale
+
+log = logging.getLogger(__name__)
+
+EXPLORE_DIR = "explore"
+EXPERT_DIR = "expert"
+RUN_FILE = "pretrain.json"
+METRICS_FILE = "train_metrics.jsonl"
+EXPLORE_KEYS = ("seed", "explore_steps", "seed_steps", "explore_hidden_dim", "explore_lr", "explore_batch_size",
+                "explore_update_every", "explore_gamma", "explore_noise_std", "rnd_hidden", "rnd_out", "rnd_lr", "obs_clip")
+
+
+def set_threads(config: PriorConfig) -> int:
+    """``config.threads`` if set, else the cores this process may use minus those already busy.
+
+    Measured on the shared 2-core box (load average 3-4 from other jobs): 2 torch threads gave 4-20
+    gradient steps/s, 1 thread a steady 42-50, because an OpenMP thread that loses its core stalls
+    every parallel region. So busy cores (the 1-minute load average at start) are not claimed.
+    """
+    if config.threads:
+        n = config.threads
+    else:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        busy = int(os.getloadavg()[0] + 0.5) if hasattr(os, "getloadavg") else 0
+        n = max(1, min(cores, cores - busy))
+    torch.set_num_threads(max(1, n))
+    return n
+
+
+class PriorTrainer:
+    """Joint HILP + SF training on a fixed buffer (no env interaction)."""
+
+    def __init__(self, buffer: EpisodeBuffer, config: PriorConfig, action_centre: np.ndarray, action_half: np.ndarray,
+                 device: str = "cpu"):
+        if len(buffer) < 2:
+            raise ForgeError("the buffer has fewer than 2 transitions; explore longer or add expert episodes")
+        self.cfg, self.device = config, device
+        self.buffer = buffer
+        self.data = TorchTransitions.from_buffer(buffer, device)
+        centre = torch.as_tensor(action_centre, dtype=torch.float32, device=device)
+        half = torch.as_tensor(action_half, dtype=torch.float32, device=device)
+        self.data.actions = ((self.data.actions - centre) / half).clamp(-1.0, 1.0)
+        loc = self.data.obs.mean(0)
+        scale = self.data.obs.std(0) if len(self.data) > 1 else torch.ones_like(loc)
+        c = config
+        d = c.feature_dim
+        with torch.random.fork_rng(devices=[]):  # seeded init without touching the caller's RNG
+            torch.manual_seed(c.seed)
+            self.hilp = HILP(buffer.obs_dim, d, c.phi_hidden_dim, c.phi_lr, c.phi_tau, c.gamma, c.expectile,
+                             c.phi_mean_momentum).to(device)
+            self.agent = SFAgent(buffer.obs_dim, buffer.act_dim, d, c.hidden_dim, c.lr, c.sf_tau, c.gamma, c.noise_std,
+                                 c.noise_clip, c.actor_update_every).to(device)
+        self.hilp.set_normaliser(loc, scale)
+        self.agent.set_normaliser(loc, scale)
+        self.gen = torch.Generator(device=device).manual_seed(c.seed)
+        self.cov = torch.eye(d, device=device)
+        self.cov_pinv = torch.eye(d, device=device)
+        self.steps = 0
+
+    def refresh_cov(self, samples: int | None = None) -> None:
+        """Σ = E[φ̃φ̃ᵀ] over ~cov_samples buffer states, with its pseudo-inverse cached."""
+        n = min(samples or self.cfg.cov_samples, len(self.data))
+        idx = self.data.sample(n, self.gen)
+        f = self.hilp.features(self.data.next_obs[idx])
+        self.cov = f.T @ f / n
+        self.cov_pinv = torch.linalg.pinv(self.cov, hermitian=True)
+
+    def step(self) -> dict[str, torch.Tensor]:
+        c, data = self.cfg, self.data
+        if self.steps % c.cov_refresh == 0:
+            self.refresh_cov()
+        idx = data.sample(c.batch_size, self.gen)
+        goals = data.sample_goals(idx, c.p_future_goal, c.geom_p, self.gen)
+        obs, nxt = data.obs[idx], data.next_obs[idx]
+        out = self.hilp.update(obs, nxt, data.obs[goals], (goals == idx).float())
+        feats = self.hilp.features(nxt)
+        z = self.agent.sample_z(feats, self.cov_pinv, self.gen)
+        out.update(self.agent.update(obs, data.actions[idx], nxt, 1.0 - data.terminated[idx], feats, z, generator=self.gen))
+        self.steps += 1
+        return out
+
+    def train(self, steps: int, progress: bool = True, log_every: int = 500,
+              on_log: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+        bar = _Bar(steps, "pretrain", progress)
+        t0 = time.perf_counter()
+        last: dict[str, float] = {}
+        try:
+            for i in range(steps):
+                out = self.step()
+                if (i + 1) % log_every == 0 or i + 1 == steps:
+                    last = {k: float(v) for k, v in out.items()}
+                    rate = (i + 1) / max(time.perf_counter() - t0, 1e-9)
+                    row = {"step": self.steps, "grad_steps_per_s": rate, **last}
+                    if on_log:
+                        on_log(row)
+                    bar.update(i + 1, info=f"{rate:,.0f} grad steps/s  phi {last['phi_loss']:.3f}  sf {last['sf_loss']:.3f}")
+        finally:
+            bar.close()
+        wall = time.perf_counter() - t0
+        self.refresh_cov(max(self.cfg.cov_samples, 1))  # final Σ from the frozen φ and μ
+        return {"grad_steps": steps, "wall_time_s": wall, "grad_steps_per_s": steps / wall if wall > 0 else 0.0,
+                "final_losses": last}
+
+    def to_prior(self, config: PriorConfig, manifest: dict[str, Any]) -> SkillPrior:
+        phi = self.hilp.phi.member(0).eval()
+        actor = _copy_module(self.agent.actor)
+        sf = _copy_module(self.agent.sf)
+        return SkillPrior(phi, actor, sf, self.hilp.mean.detach().clone(), self.cov.detach().clone(),
+                          self.cov_pinv.detach().clone(), self.buffer, config, manifest)
+
+
+def _copy_module(m: torch.nn.Module) -> Any:
+    import copy
+
+    out = copy.deepcopy(m).eval()
+    for p in out.parameters():
+        p.requires_grad_(False)
+    return out
+
+
+def _check_run(out: Path, record: dict[str, Any]) -> None:
+    path = out / RUN_FILE
+    if path.is_file():
+        old = read_json(path)
+        keys = ["embodiment", "buffer_variant", "expert", "expert_episodes"]
+        diff = [k for k in keys if old.get(k) != record.get(k)]
+        diff += [k for k in EXPLORE_KEYS if old.get("config", {}).get(k) != record["config"].get(k)]
+        if diff and (out / EXPLORE_DIR).exists() or diff and (out / EXPERT_DIR).exists():
+            raise ForgeError(
+                f"{out} holds a pretraining with different settings ({', '.join(diff)}); pass a fresh --out or the same settings"
+            )
+    atomic_write_json(path, record)
+
+
+def pretrain(
+    embodiment: str,
+    config: PriorConfig,
+    out_dir: str | Path,
+    buffer_variant: str = "rnd",
+    expert: str | None = None,
+    expert_episodes: int | None = None,
+    progress: bool = True,
+) -> SkillPrior:
+    """Build the prior of ``embodiment`` in ``out_dir`` and return it (loaded from disk if already done).
+
+    ``buffer_variant`` is ``rnd`` (exploration only), ``expert`` (demonstrations only) or
+    ``rnd+expert``; ``expert`` names the demonstrations: a Minari dataset id, a Minari dataset
+    directory, or a ``.npz`` written by :func:`forge.prior.collect_episodes`.
+    """
+    from forge.tasks import embodiment_tasks, get_embodiment
+
+    if buffer_variant not in BUFFER_VARIANTS:
+        raise ForgeError(f"unknown buffer variant {buffer_variant!r}; choose one of {', '.join(BUFFER_VARIANTS)}")
+    if "expert" in buffer_variant and not expert:
+        raise ForgeError(f"buffer variant {buffer_variant!r} needs demonstrations; pass --expert DATASET_ID_OR_FILE")
+    emb = get_embodiment(embodiment)
+    out = Path(out_dir)
+    if (out / MANIFEST).is_file():
+        old = read_json(out / RUN_FILE) if (out / RUN_FILE).is_file() else {}
+        if old.get("config") != config.to_dict() or old.get("buffer_variant") != buffer_variant:
+            log.warning("%s already holds a finished prior made with other settings; loading it unchanged "
+                        "(use a fresh --out to pretrain again)", out)
+        return SkillPrior.load(out, device=config.resolved_device())
+    out.mkdir(parents=True, exist_ok=True)
+    device = config.resolved_device()
+    threads = set_threads(config)
+    n_expert = int(expert_episodes if expert_episodes is not None else config.expert_episodes)
+    record = {"embodiment": embodiment, "buffer_variant": buffer_variant, "expert": expert,
+              "expert_episodes": n_expert if expert else None, "config": config.to_dict()}
+    _check_run(out, record)
+
+    probe = emb.make_explore_env(0)
+    centre, half = unit_action_scale(probe.action_space)
+    probe.close()
+    t_start = time.perf_counter()
+    parts: list[EpisodeBuffer] = []
+    summary: dict[str, Any] = {"device": device, "threads": threads}
+
+    if "rnd" in buffer_variant:
+        phase = out / EXPLORE_DIR
+        if (phase / "buffer.json").is_file():
+            rnd_buf = EpisodeBuffer.load(phase)
+        else:
+            rnd_buf, _ = explore(embodiment, config, progress=progress, device=device)
+            rnd_buf.save(phase)
+        summary["explore"] = rnd_buf.meta.get("explore", {})
+        parts.append(rnd_buf)
+
+    if "expert" in buffer_variant:
+        from forge.prior.expert import load_expert
+
+        phase = out / EXPERT_DIR
+        if (phase / "buffer.json").is_file():
+            exp_buf = EpisodeBuffer.load(phase)
+        else:
+            exp_buf = load_expert(expert, embodiment, n_expert, seed=config.seed)  # type: ignore[arg-type]
+            exp_buf.save(phase)
+        summary["expert"] = exp_buf.meta.get("expert", {})
+        parts.append(exp_buf)
+
+    buffer = parts[0] if len(parts) == 1 else _concat(parts)
+    trainer = PriorTrainer(buffer, config, centre, half, device)
+    metrics_path = out / METRICS_FILE
+    rows: list[str] = []
+
+    def on_log(row: dict[str, Any]) -> None:
+        rows.append(json.dumps(row))
+
+    summary["train"] = trainer.train(config.train_steps, progress=progress, on_log=on_log)
+    atomic_write_text(metrics_path, "\n".join(rows) + ("\n" if rows else ""))
+    manifest = {
+        "embodiment": embodiment,
+        "tasks": [t.name for t in embodiment_tasks(embodiment)],
+        "observation_layout": {k: list(v) for k, v in emb.observation_layout.items()},
+        "action_centre": centre.tolist(),
+        "action_half_range": half.tolist(),
+        "buffer_variant": buffer_variant,
+        "expert": expert,
+        "env_steps": int(summary.get("explore", {}).get("env_steps", 0)),
+        "expert_transitions": int(sum(e.length for e in buffer.episodes() if e.source != "rnd")),
+        "training": summary,
+        "total_wall_time_s": time.perf_counter() - t_start,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    prior = trainer.to_prior(config, manifest)
+    prior.save(out)
+    return prior
+
+
+def _concat(parts: list[EpisodeBuffer]) -> EpisodeBuffer:
+    shapes: dict[str, tuple[int, ...]] = {}
+    for p in parts:
+        shapes.update(p.field_shapes)
+    out = EpisodeBuffer(parts[0].obs_dim, parts[0].act_dim, shapes, capacity=sum(len(p) for p in parts))
+    for p in parts:
+        out.extend(p)
+    out.meta = {k: v for p in parts for k, v in p.meta.items()}
+    return out

@@ -1,0 +1,313 @@
+"""RND exploration: a TD3 agent that maximises random-network-distillation novelty.
+
+The agent's reward for reaching s' is how badly a trained predictor imitates a frozen random target
+network on s' (both fed the observation normalised by running statistics and clipped to ±5), divided
+by the running std of that error so the reward scale stays put as the predictor improves. States seen
+often become predictable and stop paying, which pushes the agent to new ones. The reward is
+recomputed from the current predictor at update time (it is non-stationary by design).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from forge.prior.buffer import EpisodeBuffer
+from forge.prior.config import PriorConfig
+from forge.prior.networks import Critic, PlainActor, make_adam, polyak
+from forge.prior.recording import FieldReader, stack_rows, unit_action_scale
+
+
+class RunningMeanStd(nn.Module):
+    """Streaming mean/variance (parallel Welford update), kept as tensors."""
+
+    def __init__(self, shape: tuple[int, ...] = (), eps: float = 1e-4):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(shape))
+        self.register_buffer("var", torch.ones(shape))
+        self.register_buffer("count", torch.tensor(eps))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        x = x.reshape(-1, *self.mean.shape).float()
+        b_mean, b_var, b_n = x.mean(0), x.var(0, unbiased=False), x.shape[0]
+        delta = b_mean - self.mean
+        total = self.count + b_n
+        self.mean += delta * b_n / total
+        m2 = self.var * self.count + b_var * b_n + delta.pow(2) * self.count * b_n / total
+        self.var = m2 / total
+        self.count = total
+
+    @property
+    def std(self) -> torch.Tensor:
+        return self.var.clamp_min(1e-8).sqrt()
+
+
+def _mlp(d_in: int, hidden: int, d_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(d_in, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, d_out))
+
+
+class RND(nn.Module):
+    """Predictor + frozen target; :meth:`reward` is the normalised prediction error."""
+
+    def __init__(self, obs_dim: int, hidden: int = 256, out: int = 128, clip: float = 5.0, lr: float = 1e-4):
+        super().__init__()
+        self.clip = clip
+        self.obs_rms = RunningMeanStd((obs_dim,))
+        self.err_rms = RunningMeanStd(())
+        self.predictor = _mlp(obs_dim, hidden, out)
+        self.target = _mlp(obs_dim, hidden, out)
+        for p in self.target.parameters():
+            p.requires_grad_(False)
+        self.opt = make_adam(self.predictor.parameters(), lr)
+
+    def _inputs(self, obs: torch.Tensor) -> torch.Tensor:
+        return ((obs - self.obs_rms.mean) / self.obs_rms.std).clamp(-self.clip, self.clip)
+
+    def error(self, obs: torch.Tensor) -> torch.Tensor:
+        x = self._inputs(obs)
+        return (self.predictor(x) - self.target(x)).pow(2).mean(-1)
+
+    @torch.no_grad()
+    def reward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Intrinsic reward of each row: prediction error / running std of the error (not updated here)."""
+        return self.error(obs) / self.err_rms.std
+
+    def update(self, obs: torch.Tensor) -> torch.Tensor:
+        """One predictor step on ``obs``; updates the error statistics; returns the batch's reward."""
+        err = self.error(obs)
+        loss = err.mean()
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        e = err.detach()
+        self.err_rms.update(e)
+        return e / self.err_rms.std
+
+
+class TD3Explorer(nn.Module):
+    """A lean TD3 learner (twin critic ensemble, delayed actor, target smoothing) on intrinsic reward."""
+
+    def __init__(self, obs_dim: int, act_dim: int, config: PriorConfig):
+        super().__init__()
+        h = config.explore_hidden_dim
+        self.cfg = config
+        self.actor = PlainActor(obs_dim, act_dim, h)
+        self.critic = Critic(obs_dim, act_dim, h)
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_opt = make_adam(self.actor.parameters(), config.explore_lr)
+        self.critic_opt = make_adam(self.critic.parameters(), config.explore_lr)
+        self.updates = 0
+
+    def set_normaliser(self, loc: torch.Tensor, scale: torch.Tensor) -> None:
+        for m in (self.actor, self.critic, self.actor_target, self.critic_target):
+            m.set_normaliser(loc, scale)
+
+    def update(self, obs: torch.Tensor, act: torch.Tensor, rew: torch.Tensor, nxt: torch.Tensor, not_done: torch.Tensor) -> dict[str, float]:
+        cfg = self.cfg
+        with torch.no_grad():
+            noise = (torch.randn_like(act) * cfg.noise_std).clamp(-cfg.noise_clip, cfg.noise_clip)
+            a2 = (self.actor_target(nxt) + noise).clamp(-1.0, 1.0)
+            q_next = self.critic_target(nxt, a2).min(0).values
+            target = rew + cfg.explore_gamma * not_done * q_next
+        q = self.critic(obs, act)
+        critic_loss = (q - target.unsqueeze(0)).pow(2).mean() * q.shape[0]
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+        self.updates += 1
+        if self.updates % cfg.actor_update_every == 0:
+            actor_loss = -self.critic(obs, self.actor(obs)).mean()
+            self.actor_opt.zero_grad(set_to_none=True)
+            actor_loss.backward(inputs=list(self.actor.parameters()))
+            self.actor_opt.step()
+            polyak(self.actor_target, self.actor, 0.005)
+            polyak(self.critic_target, self.critic, 0.005)
+        return {"critic_loss": float(critic_loss.detach())}
+
+
+def explore(
+    embodiment: str,
+    config: PriorConfig,
+    progress: bool = True,
+    device: str | None = None,
+    on_episode: Callable[[int, int], None] | None = None,
+) -> tuple[EpisodeBuffer, dict[str, Any]]:
+    """Collect ``config.explore_steps`` env steps with RND-driven TD3; return the buffer and a summary.
+
+    The first ``config.seed_steps`` actions are uniform random. Episodes run to termination or
+    truncation; the last episode is cut at ``explore_steps`` (marked truncated) so the budget is exact.
+    """
+    from forge.tasks import embodiment_tasks, get_embodiment
+
+    emb = get_embodiment(embodiment)
+    tasks = embodiment_tasks(embodiment)
+    reader = FieldReader(tasks)
+    device = device or config.resolved_device()
+    total = int(config.explore_steps)
+    rng = np.random.default_rng(config.seed)
+    with torch.random.fork_rng(devices=[] if device == "cpu" else None):
+        torch.manual_seed(config.seed)
+        return _explore(emb, reader, config, total, rng, device, progress, on_episode)
+
+
+def _explore(emb: Any, reader: FieldReader, config: PriorConfig, total: int, rng: np.random.Generator, device: str,
+             progress: bool, on_episode: Callable[[int, int], None] | None) -> tuple[EpisodeBuffer, dict[str, Any]]:
+    buf = EpisodeBuffer(emb.obs_dim, emb.act_dim, reader.shapes, capacity=max(total, 1))
+    obs_t = torch.zeros(max(total, 1), emb.obs_dim, device=device)
+    act_t = torch.zeros(max(total, 1), emb.act_dim, device=device)
+    nxt_t = torch.zeros(max(total, 1), emb.obs_dim, device=device)
+    nd_t = torch.ones(max(total, 1), device=device)
+
+    rnd = RND(emb.obs_dim, config.rnd_hidden, config.rnd_out, config.obs_clip, config.rnd_lr).to(device)
+    agent = TD3Explorer(emb.obs_dim, emb.act_dim, config).to(device)
+    bar = _Bar(total, "explore", progress)
+    envs = ExploreEnvs(emb.make_explore_env)
+    step, episode, t0 = 0, 0, time.perf_counter()
+    recent_reward: list[float] = []
+    try:
+        while step < total:
+            env = envs.get(episode)
+            centre, half = unit_action_scale(env.action_space)
+            obs, _ = env.reset(seed=config.seed + episode)
+            rows: list[dict[str, np.ndarray]] = []
+            o_list, a_list, n_list, term, trunc = [], [], [], [], []
+            done = False
+            while not done and step < total:
+                if step < config.seed_steps:
+                    unit = rng.uniform(-1.0, 1.0, emb.act_dim).astype(np.float32)
+                else:
+                    with torch.no_grad():
+                        o = torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0)
+                        unit = agent.actor(o)[0].cpu().numpy()
+                    unit = np.clip(unit + rng.normal(0.0, config.explore_noise_std, emb.act_dim), -1.0, 1.0).astype(np.float32)
+                action = (centre + half * unit).astype(np.float32)
+                nxt, reward, terminated, truncated, info = env.step(action)
+                info = dict(info, env_reward=float(reward))
+                rows.append(reader(env, nxt, action, info))
+                o_list.append(obs), a_list.append(action), n_list.append(nxt)
+                term.append(bool(terminated)), trunc.append(bool(truncated))
+                obs_t[step] = torch.as_tensor(obs, dtype=torch.float32)
+                act_t[step] = torch.as_tensor(unit)
+                nxt_t[step] = torch.as_tensor(nxt, dtype=torch.float32)
+                nd_t[step] = 0.0 if terminated else 1.0
+                rnd.obs_rms.update(nxt_t[step : step + 1])
+                step += 1
+                obs, done = nxt, bool(terminated or truncated)
+
+                if step == config.seed_steps and step < total:
+                    loc, scale = obs_t[:step].mean(0), obs_t[:step].std(0)
+                    agent.set_normaliser(loc, scale)
+                if step >= min(config.seed_steps, total) and step >= config.explore_batch_size and step % config.explore_update_every == 0:
+                    idx = torch.randint(0, step, (config.explore_batch_size,), device=device)
+                    r = rnd.update(nxt_t[idx])
+                    if step > config.seed_steps:
+                        agent.update(obs_t[idx], act_t[idx], r, nxt_t[idx], nd_t[idx])
+                    recent_reward.append(float(r.mean()))
+                    recent_reward = recent_reward[-50:]
+                if step % 250 == 0 or step == total:
+                    bar.update(step, episode + 1, float(np.mean(recent_reward)) if recent_reward else float("nan"))
+            if step == total and not done:
+                trunc[-1] = True
+            envs.release(env)
+            buf.add_episode(np.stack(o_list), np.stack(a_list), np.stack(n_list), np.asarray(term), np.asarray(trunc),
+                            stack_rows(rows, reader.shapes), "rnd")
+            episode += 1
+            if on_episode:
+                on_episode(episode, step)
+    finally:
+        bar.close()
+        envs.close()
+    wall = time.perf_counter() - t0
+    summary = {
+        "env_steps": step,
+        "episodes": episode,
+        "wall_time_s": wall,
+        "env_steps_per_s": step / wall if wall > 0 else 0.0,
+        "final_mean_intrinsic_reward": float(np.mean(recent_reward)) if recent_reward else None,
+        "agent_updates": agent.updates,
+    }
+    buf.meta["explore"] = summary
+    return buf, summary
+
+
+def _spec_key(env: Any) -> str | None:
+    spec = getattr(env, "spec", None)
+    if spec is None:
+        return None
+    return f"{spec.id}|{sorted((spec.kwargs or {}).items())!r}|{type(env).__name__}"
+
+
+class ExploreEnvs:
+    """Reuses exploration envs across episodes when ``make_explore_env`` provably cycles.
+
+    An embodiment's ``make_explore_env(i)`` may vary with the episode index (the humanoid alternates
+    upright and supine starts). Building a MuJoCo env costs tens of milliseconds and prints compiler
+    warnings, so the first four indices are probed: one distinct spec -> one env for every episode;
+    specs alternating with period 2 -> two envs; anything else -> a fresh env per episode. Resetting
+    with the episode's seed makes a reused env start exactly as a fresh one would.
+    """
+
+    def __init__(self, make: Callable[[int], Any]):
+        self.make = make
+        self.cycle: list[Any] | None = None
+        probes = [make(i) for i in range(4)]
+        keys = [_spec_key(e) for e in probes]
+        if None not in keys and len(set(keys)) == 1:
+            self.cycle = probes[:1]
+        elif None not in keys and keys[0] == keys[2] and keys[1] == keys[3] and keys[0] != keys[1]:
+            self.cycle = probes[:2]
+        for e in probes:
+            if self.cycle is None or all(e is not c for c in self.cycle):
+                e.close()
+
+    def get(self, episode: int) -> Any:
+        if self.cycle is not None:
+            return self.cycle[episode % len(self.cycle)]
+        return self.make(episode)
+
+    def release(self, env: Any) -> None:
+        if self.cycle is None:
+            env.close()
+
+    def close(self) -> None:
+        for e in self.cycle or []:
+            e.close()
+        self.cycle = None
+
+
+class _Bar:
+    """A rich progress bar with steps/s and task-specific numbers; silent when disabled."""
+
+    def __init__(self, total: int, label: str, enabled: bool):
+        self.enabled = enabled and total > 0
+        self.t0 = time.perf_counter()
+        if not self.enabled:
+            return
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+        from rich.console import Console
+
+        self.progress = Progress(
+            TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+            TextColumn("{task.fields[info]}"), TimeRemainingColumn(), console=Console(stderr=True), transient=False,
+        )
+        self.progress.start()
+        self.task = self.progress.add_task(label, total=total, info="")
+
+    def update(self, done: int, episodes: int | None = None, value: float | None = None, info: str | None = None) -> None:
+        if not self.enabled:
+            return
+        rate = done / max(time.perf_counter() - self.t0, 1e-9)
+        if info is None:
+            info = f"{rate:,.0f} steps/s  ep {episodes}  intrinsic {value:.3f}"
+        self.progress.update(self.task, completed=done, info=info)
+
+    def close(self) -> None:
+        if self.enabled:
+            self.progress.stop()

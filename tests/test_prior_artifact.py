@@ -1,0 +1,103 @@
+"""Networks, presets and the SkillPrior artifact (save -> load gives identical outputs, no pickle)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from forge.errors import ConfigError, ForgeError
+from forge.prior import Actor, EpisodeBuffer, FeatureNet, PriorConfig, SkillPrior, SuccessorFeatures
+from forge.prior.artifact import NETWORKS
+
+
+def test_presets_and_overrides():
+    cpu, paper = PriorConfig.preset("cpu"), PriorConfig.preset("paper")
+    assert (cpu.hidden_dim, cpu.batch_size, cpu.feature_dim) == (256, 256, 50)
+    assert (paper.hidden_dim, paper.batch_size, paper.lr, paper.phi_lr, paper.sf_tau, paper.gamma, paper.train_steps) == (
+        1024, 1024, 1e-4, 5e-4, 0.01, 0.98, 1_000_000)
+    assert paper.phi_tau == 0.005 and paper.p_future_goal == 0.625 and paper.seed_steps == 4000
+    assert PriorConfig.preset("cpu", batch_size=64).batch_size == 64
+    assert cpu.with_strings(["lr=0.001", "train_steps=5", "device=cpu"]).lr == 0.001
+    with pytest.raises(ConfigError, match="unknown prior preset"):
+        PriorConfig.preset("huge")
+    with pytest.raises(ConfigError, match="unknown prior setting"):
+        PriorConfig.preset("cpu", hiden_dim=3)
+    with pytest.raises(ConfigError, match="needs a int"):
+        cpu.with_strings(["batch_size=big"])
+    with pytest.raises(ConfigError):
+        PriorConfig.preset("cpu", gamma=1.0)
+    with pytest.raises(Exception):
+        cpu.lr = 1.0  # frozen
+    assert PriorConfig.from_dict(json.loads(json.dumps(cpu.to_dict()))) == cpu
+
+
+def test_network_shapes_and_residual_head():
+    phi = FeatureNet(7, 5, 32)
+    actor = Actor(7, 3, 5, 32)
+    sf = SuccessorFeatures(7, 3, 5, 32)
+    obs, z = torch.randn(11, 7), torch.randn(11, 5)
+    assert phi(obs).shape == (11, 5)
+    a = actor(obs, z)
+    assert a.shape == (11, 3) and a.abs().max() <= 1.0
+    out = sf(obs, a, z)
+    assert out.shape == (2, 11, 6)
+    assert torch.all(out[..., -1] == 0.0)  # residual head starts at zero
+    assert sf.net.l1.weight.shape == (2, 7 + 3 + 5, 32)  # one batched ensemble, not two modules
+    w = sf.net.l1.weight[0]
+    torch.testing.assert_close(w @ w.T, torch.eye(15), atol=1e-4, rtol=0)  # orthogonal init (15 x 32)
+    twins = FeatureNet(7, 5, 32, n_nets=2)
+    assert twins(obs).shape == (2, 11, 5)
+    torch.testing.assert_close(twins.member(1)(obs), twins(obs)[1])
+    torch.testing.assert_close(twins.forward_member(obs, 1), twins(obs)[1])
+
+
+def _prior(obs_dim=6, act_dim=2, d=4) -> SkillPrior:
+    torch.manual_seed(0)
+    buf = EpisodeBuffer(obs_dim, act_dim, {"extra": (2,)})
+    rng = np.random.default_rng(0)
+    buf.add_episode(rng.normal(size=(20, obs_dim)), rng.uniform(-1, 1, (20, act_dim)), rng.normal(size=(20, obs_dim)),
+                    False, True, {"extra": rng.normal(size=(20, 2))})
+    phi, actor, sf = FeatureNet(obs_dim, d, 16), Actor(obs_dim, act_dim, d, 16), SuccessorFeatures(obs_dim, act_dim, d, 16)
+    phi.set_normaliser(torch.full((obs_dim,), 0.3), torch.full((obs_dim,), 2.0))
+    with torch.no_grad():
+        sf.net.l3.weight.add_(0.1)  # make the residual head non-zero so a load bug would show
+    cov = torch.eye(d) * 2.0
+    return SkillPrior(phi, actor, sf, torch.arange(d, dtype=torch.float32), cov, torch.linalg.pinv(cov), buf,
+                      PriorConfig.preset("cpu", feature_dim=d), {"embodiment": "test", "action_centre": [0.5, 0.0],
+                                                                 "action_half_range": [0.5, 1.0]})
+
+
+def test_save_load_identical_outputs(tmp_path):
+    prior = _prior()
+    prior.save(tmp_path / "p")
+    assert (tmp_path / "p" / NETWORKS).read_bytes()[:8]  # safetensors header, not a pickle
+    back = SkillPrior.load(tmp_path / "p")
+    obs, z = torch.randn(9, 6), torch.randn(9, 4)
+    assert torch.equal(prior.features(obs), back.features(obs))
+    assert torch.equal(prior.actor(obs, z), back.actor(obs, z))
+    a = torch.rand(9, 2)
+    assert torch.equal(prior.sf(obs, a, z), back.sf(obs, a, z))
+    assert torch.equal(back.cov_pinv, prior.cov_pinv) and torch.equal(back.phi_mean, prior.phi_mean)
+    np.testing.assert_array_equal(back.buffer.fields["extra"], prior.buffer.fields["extra"])
+    assert back.config == prior.config and back.manifest["embodiment"] == "test"
+    # act: env-space actions through the recorded centre/half-range
+    act = back.act(obs[0].numpy(), z[0].numpy())
+    unit = prior.actor(obs[:1], z[:1])[0].detach().numpy()
+    np.testing.assert_allclose(act, np.array([0.5, 0.0]) + np.array([0.5, 1.0]) * unit, rtol=1e-6)
+    assert back.act(obs.numpy(), z[0].numpy()).shape == (9, 2)
+
+
+def test_features_are_centred_and_gradient_free():
+    prior = _prior()
+    obs = torch.randn(3, 6, requires_grad=True)
+    f = prior.features(obs)
+    assert not f.requires_grad
+    torch.testing.assert_close(f, prior.phi(obs).detach() - prior.phi_mean)
+
+
+def test_load_missing_prior_says_how_to_make_one(tmp_path):
+    with pytest.raises(ForgeError, match="forge pretrain"):
+        SkillPrior.load(tmp_path / "nothing")
