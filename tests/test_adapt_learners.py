@@ -43,7 +43,9 @@ def prior(task):
 
 
 def _cfg(**kw):
-    return AdaptConfig.preset("cpu", batch_size=64, eval_episodes=1, relabel_size=1500, sac_hidden=32, sac_batch_size=32, **kw)
+    return AdaptConfig.preset(
+        "cpu", batch_size=64, eval_episodes=1, relabel_size=1500, sac_hidden=32, sac_batch_size=32, torch_threads=1, **kw
+    )
 
 
 def test_forge_learner_runs_inherits_and_round_trips(task, prior, tmp_path):
