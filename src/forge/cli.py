@@ -72,13 +72,22 @@ def tasks_command(as_json: bool = typer.Option(False, "--json", help="Print a JS
 
 
 @app.command("quickstart")
-def quickstart_command() -> None:
-    """Pretrain a small cheetah prior and evolve rewards on cheetah-run (minutes on two cores)."""
-    console.print(
-        "[yellow]forge quickstart is not available yet:[/] the evolution loop has not landed in this build. "
-        "Try `forge tasks` meanwhile."
-    )
-    raise typer.Exit(1)
+def quickstart_command(
+    out: Optional[Path] = typer.Option(None, "--out", help="Run directory (default: runs/quickstart-<time>)."),
+) -> None:
+    """Evolve rewards for cheetah-run on a small shipped or cached prior: 3 generations, a few minutes."""
+
+    def run() -> None:
+        from forge.quickstart import run_quickstart
+
+        summary = run_quickstart(out, console=console)
+        best = summary["best_fitness_per_generation"]
+        out_line = ", ".join(f"gen {i}: {b:.3f}" if b is not None else f"gen {i}: -" for i, b in enumerate(best))
+        console.print(f"best fitness (forward velocity, m/s) per generation: {out_line}")
+        console.print(f"finished in {summary['wall_time_s'] / 60:.1f} min with the {summary['designer']} designer")
+        console.print(f"report: [bold]{summary['report']}[/]")
+
+    _guard(run)
 
 
 COMMAND_MODULES: tuple[str, ...] = (

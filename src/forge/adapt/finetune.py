@@ -153,6 +153,8 @@ class SFFineTuner:
         self.sf = copy.deepcopy(prior.sf).to(device)
         if init is not None:
             load_sf_weights(self.actor, self.sf, init)
+        elif config.initial_policy == "fresh":
+            self.actor, self.sf = fresh_networks(self.actor, self.sf)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.sf_target = copy.deepcopy(self.sf).requires_grad_(False)
         self.actor_opt = make_adam(self.actor.parameters(), config.lr)
@@ -334,6 +336,19 @@ class SFFineTuner:
             "offline_per_batch": self.n_off,
         }
         return FineTuneResult(actor=self.actor, sf=self.sf, fit=self.fit, metrics=metrics)
+
+
+def fresh_networks(actor: torch.nn.Module, sf: torch.nn.Module) -> tuple[torch.nn.Module, torch.nn.Module]:
+    """Newly initialised actor and psi of the same sizes, keeping the prior's observation normaliser."""
+    from forge.adapt.policy import network_shapes
+    from forge.prior import Actor, SuccessorFeatures
+
+    shapes = network_shapes(actor, sf)
+    device = actor.obs_loc.device
+    new_actor, new_sf = Actor(**shapes["actor"]).to(device), SuccessorFeatures(**shapes["sf"]).to(device)
+    new_actor.set_normaliser(actor.obs_loc, actor.obs_scale)
+    new_sf.set_normaliser(sf.obs_loc, sf.obs_scale)
+    return new_actor, new_sf
 
 
 def sf_checkpoint(actor: torch.nn.Module, sf: torch.nn.Module, fit: SkillFit, meta: dict[str, Any]) -> Checkpoint:

@@ -46,6 +46,7 @@ class PriorConfig:
     noise_std: float = 0.2
     noise_clip: float = 0.3
     actor_update_every: int = 2  # TD3's delayed actor update
+    bc_alpha: float = 2.5  # TD3+BC weight of the offline actor's Q term (0 disables the behaviour-cloning pull)
     cov_refresh: int = 1000
     cov_samples: int = 10_000
     batch_size: int = 256

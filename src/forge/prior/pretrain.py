@@ -77,7 +77,7 @@ class PriorTrainer:
             self.hilp = HILP(buffer.obs_dim, d, c.phi_hidden_dim, c.phi_lr, c.phi_tau, c.gamma, c.expectile,
                              c.phi_mean_momentum).to(device)
             self.agent = SFAgent(buffer.obs_dim, buffer.act_dim, d, c.hidden_dim, c.lr, c.sf_tau, c.gamma, c.noise_std,
-                                 c.noise_clip, c.actor_update_every).to(device)
+                                 c.noise_clip, c.actor_update_every, c.bc_alpha).to(device)
         self.hilp.set_normaliser(loc, scale)
         self.agent.set_normaliser(loc, scale)
         self.gen = torch.Generator(device=device).manual_seed(c.seed)

@@ -24,7 +24,7 @@ def sphere(n: int, d: int, device: torch.device | str, generator: torch.Generato
 
 class SFAgent(torch.nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, z_dim: int, hidden: int, lr: float, tau: float, gamma: float,
-                 noise_std: float, noise_clip: float, actor_every: int):
+                 noise_std: float, noise_clip: float, actor_every: int, bc_alpha: float = 2.5):
         super().__init__()
         self.z_dim = z_dim
         self.actor = Actor(obs_dim, act_dim, z_dim, hidden)
@@ -34,6 +34,10 @@ class SFAgent(torch.nn.Module):
         self.actor_opt = make_adam(self.actor.parameters(), lr)
         self.sf_opt = make_adam(self.sf.parameters(), lr)
         self.tau, self.gamma, self.noise_std, self.noise_clip, self.actor_every = tau, gamma, noise_std, noise_clip, actor_every
+        # Pretraining is offline: without a pull towards the buffer's actions the actor climbs into
+        # actions where psi extrapolates badly, and downstream fine-tuning inherits an exploited critic
+        # and a stuck actor. TD3+BC's normalised behaviour-cloning term keeps both usable.
+        self.bc_alpha = bc_alpha
         self.updates = 0
 
     def set_normaliser(self, loc: torch.Tensor, scale: torch.Tensor) -> None:
@@ -76,6 +80,11 @@ class SFAgent(torch.nn.Module):
             a = self.actor(obs, z)
             q = (self.sf(obs, a, z)[..., :d] * z).sum(-1).min(0).values
             actor_loss = -q.mean()
+            if self.bc_alpha > 0:
+                lam = self.bc_alpha / q.abs().mean().detach().clamp_min(1e-6)
+                bc = (a - act).pow(2).mean()
+                actor_loss = lam * actor_loss + bc
+                out["bc_loss"] = bc.detach()
             self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward(inputs=list(self.actor.parameters()))
             self.actor_opt.step()
