@@ -152,8 +152,9 @@ class SuccessorFeatures(_Normalised):
             self.net.l3.weight[:, :, -1].zero_()
             self.net.l3.bias[:, :, -1].zero_()
 
-    def forward(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([self.norm(obs), action, z], dim=-1))
+    def forward(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor, member: int | None = None) -> torch.Tensor:
+        """(n_critics, B, z_dim + 1), or (1, B, z_dim + 1) for one ``member`` (TD3's actor update)."""
+        return self.net(torch.cat([self.norm(obs), action, z], dim=-1), member)
 
     def psi(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         return self(obs, action, z)[..., : self.z_dim]
