@@ -20,6 +20,7 @@ def register(app: typer.Typer) -> None:
         episodes: Optional[int] = typer.Option(None, "--episodes", help="Evaluation episodes (default: the task's)."),
         seed: int = typer.Option(10_000, "--seed", help="Seed of the first evaluation episode."),
         video: Optional[Path] = typer.Option(None, "--video", help="Also write a rollout video (.mp4)."),
+        video_steps: Optional[int] = typer.Option(None, "--video-steps", help="Stop the video episode after this many steps."),
         device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
         as_json: bool = typer.Option(False, "--json", help="Print JSON."),
     ) -> None:
@@ -37,7 +38,7 @@ def register(app: typer.Typer) -> None:
             if video is not None:
                 from forge.adapt.video import record_video
 
-                payload["video"] = str(record_video(spec, policy, video, seed=seed))
+                payload["video"] = str(record_video(spec, policy, video, seed=seed, max_steps=video_steps))
             if as_json:
                 print(json.dumps(payload, indent=2))
             else:

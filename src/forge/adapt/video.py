@@ -11,7 +11,9 @@ from forge.errors import ForgeError
 from forge.tasks import Policy, TaskSpec, run_episode
 
 
-def record_video(task: TaskSpec, policy: Policy, path: str | Path, seed: int = 0, fps: int | None = None) -> Path:
+def record_video(
+    task: TaskSpec, policy: Policy, path: str | Path, seed: int = 0, fps: int | None = None, max_steps: int | None = None
+) -> Path:
     """Render one deterministic episode to an .mp4 (or .gif) file.
 
     Offscreen rendering needs an OpenGL backend; FORGE asks MuJoCo for EGL unless ``MUJOCO_GL`` is set.
@@ -19,7 +21,8 @@ def record_video(task: TaskSpec, policy: Policy, path: str | Path, seed: int = 0
     os.environ.setdefault("MUJOCO_GL", "egl")
     path = Path(path)
     try:
-        env = task.make_env(render_mode="rgb_array")
+        limit = {} if max_steps is None else {"max_episode_steps": int(max_steps)}
+        env = task.make_env(render_mode="rgb_array", **limit)
         episode = run_episode(task, env, policy, seed=seed, record_frames=True)
         env_fps = int(env.metadata.get("render_fps", 30))
         env.close()
