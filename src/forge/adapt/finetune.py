@@ -241,14 +241,12 @@ class SFFineTuner:
 
         self.updates += 1
         if cfg.train_actor and self.updates % cfg.actor_delay == 0:
-            # TD3's actor follows the first critic only: half the ensemble work of min over twins,
-            # while the twins still guard the TD target against overestimation
             a = self.actor(obs, z_hat)
-            out_a = self.sf(obs, a, z_hat, member=0)[0]
-            q = out_a[:, :d] @ z
+            out_a = self.sf(obs, a, z_hat)
+            q = out_a[..., :d] @ z
             if cfg.residual_critic:
-                q = q + out_a[:, d]
-            actor_loss = -q.mean()
+                q = q + out_a[..., d]
+            actor_loss = -q.min(0).values.mean()
             # gradients for the actor only: psi's weight gradients would be computed and thrown away
             grads = torch.autograd.grad(actor_loss, self._actor_params)
             for p, g in zip(self._actor_params, grads):
