@@ -44,7 +44,7 @@ def bench_reward_source(task: TaskSpec) -> str:
 def untrained_prior(task: TaskSpec, hidden: int = 256, feature_dim: int = 50, rows: int = 5000, seed: int = 0):
     """A prior with fresh networks over ``rows`` random-action transitions (for throughput only)."""
     from forge.prior import Actor, EpisodeBuffer, FeatureNet, PriorConfig, SkillPrior, SuccessorFeatures
-    from forge.prior.recording import FieldReader, record_episode
+    from forge.prior.recording import FieldReader, record_episode, unit_action_scale
 
     torch.manual_seed(seed)
     reader = FieldReader([task])
@@ -62,7 +62,7 @@ def untrained_prior(task: TaskSpec, hidden: int = 256, feature_dim: int = 50, ro
         episode += 1
     env.close()
     d = feature_dim
-    centre, half = (high + low) / 2, (high - low) / 2
+    centre, half = unit_action_scale(env.action_space)
     return SkillPrior(
         phi=FeatureNet(task.obs_dim, d, hidden),
         actor=Actor(task.obs_dim, task.act_dim, d, hidden),

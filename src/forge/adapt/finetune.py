@@ -29,6 +29,7 @@ from forge.adapt.reward_env import CandidateReward
 from forge.adapt.skill import SkillFit, fit_skill, refit_skill
 from forge.errors import ForgeError
 from forge.prior.networks import make_adam
+from forge.prior.recording import unit_action_scale
 from forge.tasks import TaskSpec
 
 SF_KIND = "forge-sf"
@@ -38,10 +39,7 @@ class ActionScale:
     """Maps the actor's [-1, 1] output to the env's action box and back."""
 
     def __init__(self, space: gym.spaces.Box):
-        self.low = np.asarray(space.low, dtype=np.float32)
-        self.high = np.asarray(space.high, dtype=np.float32)
-        self.center = (self.high + self.low) / 2
-        self.half = (self.high - self.low) / 2
+        self.center, self.half = unit_action_scale(space)  # the same mapping pretraining used
 
     def to_env(self, a: np.ndarray) -> np.ndarray:
         return self.center + self.half * a
