@@ -573,6 +573,15 @@ def _term_label(term: Term) -> str:
     return ast.unparse(term.expr)[:50]
 
 
+
+def _rescale_one(sites: list, kind: str, rng: np.random.Generator, sigma: float) -> str:
+    """Multiply one randomly chosen constant by a log-normal factor; return what was done."""
+    site = sites[int(rng.integers(len(sites)))]
+    old = site.value
+    new = round_sig(old * lognormal(rng, sigma))
+    site.set(new)
+    return f"rescaled {kind} {site.label} from {old:g} to {new:g}"
+
 def mutate_source(source: str, rng: np.random.Generator, sigma: float = 0.5) -> tuple[str, str]:
     """One mutation of ``source``: ``(new source, what was done)``. Raises :class:`NoSite`."""
     program = parse_program(source)
@@ -585,11 +594,7 @@ def mutate_source(source: str, rng: np.random.Generator, sigma: float = 0.5) -> 
             sites = [s for s in constant_sites(program.pre) if s.kind == "temperature"]
             if not sites:
                 continue
-            site = sites[int(rng.integers(len(sites)))]
-            old = site.value
-            new = round_sig(old * lognormal(rng, sigma))
-            site.set(new)
-            what = f"rescaled temperature {site.label} from {old:g} to {new:g}"
+            what = _rescale_one(sites, "temperature", rng, sigma)
             break
         if op == "weight":
             if structured and program.terms:
@@ -601,11 +606,7 @@ def mutate_source(source: str, rng: np.random.Generator, sigma: float = 0.5) -> 
             sites = [s for s in constant_sites(program.pre) if s.kind == "weight"] or factor_sites(program.pre)
             if not sites:
                 continue
-            site = sites[int(rng.integers(len(sites)))]
-            old = site.value
-            new = round_sig(old * lognormal(rng, sigma))
-            site.set(new)
-            what = f"rescaled weight {site.label} from {old:g} to {new:g}"
+            what = _rescale_one(sites, "weight", rng, sigma)
             break
         if op == "drop":
             if not structured or not program.terms or len(program.terms) < 2:
