@@ -54,6 +54,32 @@ def test_network_shapes_and_residual_head():
     torch.testing.assert_close(twins.forward_member(obs, 1), twins(obs)[1])
 
 
+def test_one_shared_skill_gives_the_same_outputs_and_gradients():
+    """Fine-tuning passes one skill (z_dim,) for the whole batch; folding it into the first layer's
+    bias must be the same function as concatenating it to every row, gradients included."""
+    torch.manual_seed(1)
+    actor, sf = Actor(7, 3, 5, 32), SuccessorFeatures(7, 3, 5, 32)
+    with torch.no_grad():
+        sf.net.l3.weight.normal_()  # a non-zero residual head
+    obs, z, w = torch.randn(11, 7), torch.randn(5), torch.randn(5)
+    rows = z.expand(11, 5)
+    torch.testing.assert_close(actor(obs, z), actor(obs, rows))
+    a = actor(obs, z).detach()
+    torch.testing.assert_close(sf(obs, a, z), sf(obs, a, rows))
+    torch.testing.assert_close(sf(obs, a, z, member=1), sf(obs, a, rows)[1:])
+    full = sf(obs, a, rows)
+    torch.testing.assert_close(sf.value(obs, a, z, w), full[..., :5] @ w + full[..., 5])
+    torch.testing.assert_close(sf.value(obs, a, z, w, residual=False), full[..., :5] @ w)
+    grads = []
+    for skill in (z, rows):
+        actor.zero_grad()
+        sf.zero_grad()
+        (sf.value(obs, actor(obs, skill), z, w).sum() + sf(obs, a, skill).square().sum()).backward()
+        grads.append([p.grad.clone() for p in [*actor.parameters(), *sf.parameters()]])
+    for g_folded, g_rows in zip(*grads):
+        torch.testing.assert_close(g_folded, g_rows, rtol=1e-3, atol=1e-4)  # float32 summation order
+
+
 def _prior(obs_dim=6, act_dim=2, d=4) -> SkillPrior:
     torch.manual_seed(0)
     buf = EpisodeBuffer(obs_dim, act_dim, {"extra": (2,)})

@@ -32,9 +32,11 @@ class AdaptConfig:
     residual_weight: float = 1.0
     train_actor: bool = True  # False: policy evaluation only (diagnostics, value-error measurements)
     initial_policy: str = "prior"
-    """What a child without a parent starts from: "prior" (pi0 and psi0, the paper's rule) or "fresh"
-    (new actor and psi networks of the prior's sizes, on the prior's frozen features phi). See
-    benchmarks/RESULTS.md: at CPU scale the fresh start learned and the pi0/psi0 start did not."""
+    """What a child without a parent starts from: "prior" (pi0 and psi0, the paper's rule), "fresh"
+    (new actor and psi networks of the prior's sizes, on the prior's frozen features phi) or "auto"
+    (pi0/psi0 when the skill fit's R^2 reaches ``prior_min_r2``, fresh otherwise). See
+    benchmarks/RESULTS.md for what each start learned at CPU scale."""
+    prior_min_r2: float = 0.8
     refit_every: int = 1000
     ridge: float = 1e-6
     online_capacity: int = 1_000_000
@@ -59,8 +61,10 @@ class AdaptConfig:
         for name in ("batch_size", "relabel_size", "refit_every", "actor_delay", "sac_batch_size", "sac_chunk"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
-        if self.initial_policy not in ("prior", "fresh"):
-            raise ConfigError(f"initial_policy must be 'prior' or 'fresh', got {self.initial_policy!r}")
+        if self.initial_policy not in ("prior", "fresh", "auto"):
+            raise ConfigError(f"initial_policy must be 'prior', 'fresh' or 'auto', got {self.initial_policy!r}")
+        if not 0.0 <= self.prior_min_r2 <= 1.0:
+            raise ConfigError(f"prior_min_r2 must be in [0, 1], got {self.prior_min_r2}")
         if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):
             raise ConfigError(f"device must be auto, cpu or cuda[:N], got {self.device!r}")
 
@@ -88,8 +92,9 @@ class AdaptConfig:
 PRESETS: dict[str, AdaptConfig] = {
     # Measured on a 2-core machine with the 30-episode cheetah prior (benchmarks/RESULTS.md): fresh
     # actor/psi on the prior's features at lr 1e-3 with online minibatches learned to run within 8K
-    # steps in 2 of 3 seeds; starting from pi0/psi0 did not learn at lr 3e-4 or 1e-3.
-    "cpu": AdaptConfig(lr=1e-3, offline_fraction=0.0, initial_policy="fresh", relabel_size=100_000),
+    # steps in 2 of 3 seeds, where pi0/psi0 got stuck (the velocity reward's R^2 on phi~ is 0.26);
+    # on a reward inside the features' span (R^2 1) pi0/psi0 started ahead. "auto" picks by R^2.
+    "cpu": AdaptConfig(lr=1e-3, offline_fraction=0.0, initial_policy="auto", relabel_size=100_000),
     "paper": AdaptConfig(lr=1e-4, batch_size=1024, offline_fraction=0.5),
 }
 

@@ -81,7 +81,7 @@ def relabel_prior(
     are in env units; the actor and psi work in [-1, 1], so they are rescaled here once.
     """
     buffer = prior.buffer
-    usable = np.flatnonzero(buffer.complete_mask(reward.program.input_keys))
+    usable = np.flatnonzero(buffer.complete_mask(reward.input_keys))
     if usable.size == 0:
         raise ForgeError(
             "no transition in the prior's buffer has every input this reward reads; "
@@ -92,8 +92,7 @@ def relabel_prior(
     rewards, _ = reward.batch_reward(buffer.reward_inputs(idx))
     as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32, device=device)  # noqa: E731
     next_obs = as_t(buffer.next_observations[idx])
-    with torch.no_grad():
-        phi_next = _features_in_chunks(prior, next_obs)
+    phi_next = prior.features_of(next_obs)
     return OfflineData(
         obs=as_t(buffer.observations[idx]),
         action=as_t(scale.from_env(buffer.actions[idx])).clamp_(-1.0, 1.0),
@@ -102,10 +101,6 @@ def relabel_prior(
         reward=as_t(rewards).reshape(-1),
         not_done=1.0 - as_t(buffer.terminated[idx]).reshape(-1),
     )
-
-
-def _features_in_chunks(prior: Any, obs: torch.Tensor, chunk: int = 16384) -> torch.Tensor:
-    return torch.cat([prior.features(obs[i : i + chunk]) for i in range(0, obs.shape[0], chunk)])
 
 
 class OnlineBuffer:
@@ -147,11 +142,19 @@ class SFFineTuner:
     ):
         self.prior, self.task, self.reward, self.cfg, self.seed, self.device = prior, task, reward, config, seed, device
         torch.manual_seed(seed)
+        env = task.make_env()
+        self.scale = ActionScale(env.action_space)
+        env.close()
+        self.offline = relabel_prior(prior, reward, config.relabel_size, seed, device, self.scale)
+        self.fit = fit_skill(self.offline.phi_next, self.offline.reward, config.ridge)
+        self.initial_fit = self.fit.to_dict()
+        self.d = int(self.offline.phi_next.shape[1])
+        self.start = "parent" if init is not None else starting_point(config, self.fit.r2)
         self.actor = copy.deepcopy(prior.actor).to(device)
         self.sf = copy.deepcopy(prior.sf).to(device)
         if init is not None:
             load_sf_weights(self.actor, self.sf, init)
-        elif config.initial_policy == "fresh":
+        elif self.start == "fresh":
             self.actor, self.sf = fresh_networks(self.actor, self.sf)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.sf_target = copy.deepcopy(self.sf).requires_grad_(False)
@@ -161,13 +164,6 @@ class SFFineTuner:
         self._actor_params = list(self.actor.parameters())
         self._polyak_actor = (list(self.actor_target.parameters()), self._actor_params)
         self._polyak_sf = (list(self.sf_target.parameters()), list(self.sf.parameters()))
-        env = task.make_env()
-        self.scale = ActionScale(env.action_space)
-        env.close()
-        self.offline = relabel_prior(prior, reward, config.relabel_size, seed, device, self.scale)
-        self.fit = fit_skill(self.offline.phi_next, self.offline.reward, config.ridge)
-        self.initial_fit = self.fit.to_dict()
-        self.d = int(self.offline.phi_next.shape[1])
         self.n_off = int(round(config.batch_size * config.offline_fraction)) if len(self.offline) else 0
         self.n_on = config.batch_size - self.n_off
         self.updates = 0
@@ -197,13 +193,14 @@ class SFFineTuner:
             off = self.offline
             idx_off = torch.randint(0, len(off), (self.n_off,), device=self.device)
             parts.append((off.obs, off.action, off.next_obs, off.phi_next, off.reward, off.not_done, idx_off))
-        cols = [torch.cat([p[k].index_select(0, p[6]) for p in parts]) for k in range(6)]
-        return cols
+        if len(parts) == 1:
+            return [col.index_select(0, idx_on) for col in parts[0][:6]]
+        return [torch.cat([p[k].index_select(0, p[6]) for p in parts]) for k in range(6)]
 
     def update(self, online: OnlineBuffer, stats: torch.Tensor) -> None:
         cfg, d = self.cfg, self.d
         obs, action, next_obs, phi_next, reward, not_done = self._batch(online)
-        z, z_hat = self.fit.z, self.fit.z_hat.expand(obs.shape[0], d)
+        z, z_hat = self.fit.z, self.fit.z_hat  # one skill for the whole batch: folded into the first layers
         with torch.no_grad():
             noise = (torch.randn_like(action) * cfg.noise_std).clamp_(-cfg.noise_clip, cfg.noise_clip)
             next_action = (self.actor_target(next_obs, z_hat) + noise).clamp_(-1.0, 1.0)
@@ -239,11 +236,7 @@ class SFFineTuner:
 
         self.updates += 1
         if cfg.train_actor and self.updates % cfg.actor_delay == 0:
-            a = self.actor(obs, z_hat)
-            out_a = self.sf(obs, a, z_hat)
-            q = out_a[..., :d] @ z
-            if cfg.residual_critic:
-                q = q + out_a[..., d]
+            q = self.sf.value(obs, self.actor(obs, z_hat), z_hat, z, residual=cfg.residual_critic)
             actor_loss = -q.min(0).values.mean()
             # gradients for the actor only: psi's weight gradients would be computed and thrown away
             grads = torch.autograd.grad(actor_loss, self._actor_params)
@@ -332,8 +325,21 @@ class SFFineTuner:
             "steps_per_s": budget / max(wall, 1e-9),
             "offline_rows": len(self.offline),
             "offline_per_batch": self.n_off,
+            "start": self.start,
         }
         return FineTuneResult(actor=self.actor, sf=self.sf, fit=self.fit, metrics=metrics)
+
+
+def starting_point(config: AdaptConfig, skill_r2: float) -> str:
+    """Where a child without a parent starts: "prior" (pi0/psi0) or "fresh" networks on the prior's phi.
+
+    "auto" inherits pi0/psi0 only when the features express the reward well (skill-fit R^2 at least
+    ``prior_min_r2``): measured at CPU scale, pi0/psi0 gave a head start on a reward inside the
+    features' span and got stuck on one the features could be gamed on (benchmarks/RESULTS.md).
+    """
+    if config.initial_policy == "auto":
+        return "prior" if skill_r2 >= config.prior_min_r2 else "fresh"
+    return config.initial_policy
 
 
 def fresh_networks(actor: torch.nn.Module, sf: torch.nn.Module) -> tuple[torch.nn.Module, torch.nn.Module]:

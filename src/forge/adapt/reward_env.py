@@ -24,6 +24,11 @@ class CandidateReward:
         self.program = program
         self.tracker = tracker
 
+    @property
+    def input_keys(self) -> tuple[str, ...]:
+        """The task inputs this reward reads (offline rows must have all of them)."""
+        return tuple(self.program.input_keys)
+
     def step_reward(self, env: gym.Env, obs: np.ndarray, action: np.ndarray, info: Mapping[str, Any]) -> tuple[float, dict[str, np.ndarray]]:
         inputs = self.task.read_reward_inputs(env, obs, action, info)
         reward, components = self.program(inputs)

@@ -68,6 +68,12 @@ class SkillPrior:
         with torch.no_grad():
             return self.phi(obs) - self.phi_mean
 
+    def features_of(self, observations: np.ndarray | torch.Tensor, chunk: int = 16384) -> torch.Tensor:
+        """φ̃ of any number of raw observations (array or tensor), computed in chunks to bound memory."""
+        obs = torch.as_tensor(np.array(observations, dtype=np.float32, copy=True)) if isinstance(observations, np.ndarray) else observations
+        obs = obs.to(self.device, torch.float32)
+        return torch.cat([self.features(obs[i : i + chunk]) for i in range(0, obs.shape[0], chunk)])
+
     def action_scale(self) -> tuple[np.ndarray, np.ndarray]:
         d = self.actor.act_dim
         c = np.asarray(self.manifest.get("action_centre", [0.0] * d), np.float32)

@@ -38,10 +38,19 @@ class EnsembleLinear(nn.Module):
         self.bias = nn.Parameter(torch.zeros(n, 1, d_out))
         _orthogonal(self.weight, gain)
 
-    def forward(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
-        if member is not None:
-            return torch.baddbmm(self.bias[member : member + 1], x, self.weight[member : member + 1])
-        return torch.baddbmm(self.bias, x, self.weight)
+    def forward(self, x: torch.Tensor, member: int | None = None, context: torch.Tensor | None = None) -> torch.Tensor:
+        """(E, B, in) -> (E, B, out); with ``member`` only that member runs.
+
+        ``context`` (k,) is an input shared by every row, standing for the last k input columns (x then
+        has in - k columns). Its contribution is one vector-matrix product folded into the bias: the
+        same result as concatenating it to every row, without B·k·out multiply-adds.
+        """
+        w, b = (self.weight, self.bias) if member is None else (self.weight[member : member + 1], self.bias[member : member + 1])
+        if context is not None:
+            k = context.shape[-1]
+            b = torch.baddbmm(b, context.view(1, 1, k).expand(w.shape[0], 1, k), w[:, -k:, :])
+            w = w[:, :-k, :]
+        return torch.baddbmm(b, x, w)
 
 
 class EnsembleLayerNorm(nn.Module):
@@ -52,7 +61,7 @@ class EnsembleLayerNorm(nn.Module):
 
     def forward(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
         w, b = (self.weight, self.bias) if member is None else (self.weight[member : member + 1], self.bias[member : member + 1])
-        return F.layer_norm(x, x.shape[-1:]) * w + b
+        return torch.addcmul(b, F.layer_norm(x, x.shape[-1:]), w)
 
 
 class EnsembleMLP(nn.Module):
@@ -70,16 +79,20 @@ class EnsembleMLP(nn.Module):
         self.l2 = EnsembleLinear(n, hidden, hidden, gain=math.sqrt(2))
         self.l3 = EnsembleLinear(n, hidden, d_out, gain=out_gain)
 
-    def forward(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, member: int | None = None, context: torch.Tensor | None = None) -> torch.Tensor:
         """``x`` is (B, in) (shared by every member) or (E, B, in); returns (E, B, out).
 
-        With ``member`` set only that member runs (shape (1, B, out)), at 1/E of the cost.
+        With ``member`` set only that member runs (shape (1, B, out)), at 1/E of the cost. ``context``
+        (k,) is an input shared by all rows (see :meth:`EnsembleLinear.forward`).
         """
+        return self.l3(self.hidden(x, member, context), member)
+
+    def hidden(self, x: torch.Tensor, member: int | None = None, context: torch.Tensor | None = None) -> torch.Tensor:
+        """The last hidden layer's activations, (E, B, hidden)."""
         if x.dim() == 2:
             x = x.unsqueeze(0).expand(self.n if member is None else 1, -1, -1)
-        h = torch.tanh(self.ln(self.l1(x, member), member))
-        h = F.relu(self.l2(h, member))
-        return self.l3(h, member)
+        h = torch.tanh(self.ln(self.l1(x, member, context), member))
+        return F.relu(self.l2(h, member))
 
 
 class _Normalised(nn.Module):
@@ -133,6 +146,10 @@ class Actor(_Normalised):
         self.net = EnsembleMLP(1, obs_dim + z_dim, hidden, act_dim, out_gain=0.01)
 
     def forward(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """``z`` is (B, z_dim), one skill per row, or (z_dim,), one skill for the whole batch (the
+        fine-tuning case, which skips the skill's share of the first layer's arithmetic)."""
+        if z.dim() == 1:
+            return torch.tanh(self.net(self.norm(obs), context=z)[0])
         return torch.tanh(self.net(torch.cat([self.norm(obs), z], dim=-1))[0])
 
 
@@ -153,8 +170,31 @@ class SuccessorFeatures(_Normalised):
             self.net.l3.bias[:, :, -1].zero_()
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor, member: int | None = None) -> torch.Tensor:
-        """(n_critics, B, z_dim + 1), or (1, B, z_dim + 1) for one ``member`` (TD3's actor update)."""
-        return self.net(torch.cat([self.norm(obs), action, z], dim=-1), member)
+        """(n_critics, B, z_dim + 1), or (1, B, z_dim + 1) for one ``member``.
+
+        ``z`` is (B, z_dim) or (z_dim,) shared by the batch (cheaper, see :class:`Actor`)."""
+        x, context = self._inputs(obs, action, z)
+        return self.net(x, member, context)
+
+    def value(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor, w: torch.Tensor,
+              residual: bool = True) -> torch.Tensor:
+        """Q_k = ψ_k(s, a, z)ᵀw (+ the residual head), (n_critics, B), for one shared skill ``z`` (z_dim,).
+
+        Contracting the output layer with w first gives the same numbers as ``forward`` followed by
+        ``@ w`` but replaces a hidden × (z_dim + 1) matmul with a hidden × 1 one; the actor step, which
+        only needs Q, runs this.
+        """
+        x, context = self._inputs(obs, action, z)
+        h = self.net.hidden(x, context=context)
+        weights = torch.cat([w, w.new_ones(1) if residual else w.new_zeros(1)])
+        out_w = self.net.l3.weight @ weights  # (E, hidden)
+        out_b = self.net.l3.bias @ weights  # (E, 1)
+        return torch.baddbmm(out_b.unsqueeze(-1), h, out_w.unsqueeze(-1))[..., 0]
+
+    def _inputs(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor):
+        if z.dim() == 1:
+            return torch.cat([self.norm(obs), action], dim=-1), z
+        return torch.cat([self.norm(obs), action, z], dim=-1), None
 
     def psi(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         return self(obs, action, z)[..., : self.z_dim]

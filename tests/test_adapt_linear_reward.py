@@ -1,0 +1,79 @@
+"""Fine-tuning from the pretrained π0/ψ0 under a reward that is exactly linear in φ̃ (DESIGN §7).
+
+For r = φ̃(s')ᵀw the successor-feature value ψᵀw is exact, so this checks the fine-tuner itself,
+independent of how well the features express a hand-written reward: starting from the shipped
+cheetah prior's zero-shot policy π(·, ẑ), a short seeded budget must raise the policy's return under
+that same reward. w is the least-squares "shadow" of the forward velocity on φ̃.
+"""
+
+import numpy as np
+import pytest
+import torch
+
+from forge.adapt import AdaptConfig
+from forge.adapt.feature_reward import LinearFeatureReward
+from forge.adapt.finetune import SFFineTuner, starting_point
+from forge.errors import ConfigError, ForgeError
+from forge.prior import SkillPrior
+from forge.quickstart import packaged_prior
+from forge.tasks import get_task
+from forge.tasks.rollout import rollout
+
+
+@pytest.fixture(scope="module")
+def prior():
+    return SkillPrior.load(packaged_prior())
+
+
+def mean_linear_reward(task, policy, reward: LinearFeatureReward) -> float:
+    episode = rollout(task, policy, 1, seed=10_000)[0]
+    return float(reward.rewards(episode.observations[1:]).mean())
+
+
+def test_linear_shadow_is_fitted_exactly_and_checks_its_input(prior):
+    velocity = np.asarray(prior.buffer.next_observations)[:, 8]
+    reward, r2 = LinearFeatureReward.shadow_of(prior, velocity)
+    assert 0.2 < r2 < 1.0  # forward velocity is only partly a linear function of this prior's features
+    shadow = reward.rewards(np.asarray(prior.buffer.next_observations[:100]))
+    batch, _ = reward.batch_reward({"observation": np.asarray(prior.buffer.next_observations[:100])})
+    np.testing.assert_allclose(batch, shadow, rtol=1e-5)
+    # refitting the shadow on itself is exact: it lies in the features' span
+    again, r2_again = LinearFeatureReward.shadow_of(prior, reward.rewards(np.asarray(prior.buffer.next_observations)))
+    assert r2_again > 0.999
+    torch.testing.assert_close(again.weights, reward.weights, rtol=1e-3, atol=1e-4)
+    with pytest.raises(ForgeError, match="values for a buffer"):
+        LinearFeatureReward.shadow_of(prior, velocity[:10])
+    with pytest.raises(ForgeError, match="observation"):
+        reward.batch_reward({"action": np.zeros((3, 6))})
+
+
+def test_fine_tuning_from_pi0_raises_the_return_of_a_linear_reward(prior):
+    torch.set_num_threads(1)
+    task = get_task("cheetah-run")
+    reward, _ = LinearFeatureReward.shadow_of(prior, np.asarray(prior.buffer.next_observations)[:, 8])
+    config = AdaptConfig.preset("cpu")  # initial_policy "auto": a reward in the features' span starts from pi0
+    gains = []
+    for seed in (0, 1):
+        tuner = SFFineTuner(prior, task, reward, config, seed=seed)
+        assert tuner.fit.r2 > 0.999  # skill inference recovers the reward exactly
+        assert tuner.start == "prior"
+        torch.testing.assert_close(tuner.fit.z, reward.weights, rtol=1e-3, atol=1e-4)
+        zero_shot = mean_linear_reward(task, tuner.policy(), reward)
+        tuner.train(2000)
+        gains.append(mean_linear_reward(task, tuner.policy(), reward) - zero_shot)
+    # measured here: pi0 scores 0.43; after 2000 steps 0.8-1.9 depending on seed and float rounding
+    assert min(gains) > 0.25 and max(gains) > 0.5, gains
+
+
+def test_auto_start_inherits_pi0_only_for_rewards_the_features_express():
+    auto = AdaptConfig.preset("cpu")
+    assert auto.initial_policy == "auto" and auto.prior_min_r2 == 0.8
+    assert starting_point(auto, 0.26) == "fresh"
+    assert starting_point(auto, 0.8) == "prior"
+    assert starting_point(AdaptConfig.preset("cpu", prior_min_r2=0.2), 0.26) == "prior"
+    assert starting_point(AdaptConfig.preset("paper"), 0.0) == "prior"  # the paper's rule: always pi0
+    assert starting_point(AdaptConfig.preset("cpu", initial_policy="fresh"), 1.0) == "fresh"
+    with pytest.raises(ConfigError, match="initial_policy"):
+        AdaptConfig.preset("cpu", initial_policy="best")
+    with pytest.raises(ConfigError, match="prior_min_r2"):
+        AdaptConfig.preset("cpu", prior_min_r2=1.5)
