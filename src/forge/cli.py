@@ -13,7 +13,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from forge.errors import ForgeError
+from forge.errors import ForgeError, Interrupted
 
 app = typer.Typer(
     add_completion=False,
@@ -43,9 +43,13 @@ def _global(
 
 
 def _guard(fn: Callable[[], T]) -> T:
-    """Run ``fn``; a :class:`ForgeError` becomes one red sentence and exit status 2, not a traceback."""
+    """Run ``fn``; a :class:`ForgeError` becomes one red sentence and exit status 2, not a traceback
+    (an :class:`~forge.errors.Interrupted` job one yellow sentence and status 130)."""
     try:
         return fn()
+    except Interrupted as exc:
+        console.print(f"[yellow]{exc}[/]")
+        raise typer.Exit(130) from None
     except ForgeError as exc:
         console.print(f"[bold red]error:[/] {exc}")
         raise typer.Exit(2) from None

@@ -13,3 +13,7 @@ class ConfigError(ForgeError):
 
 class UnknownTaskError(ForgeError):
     """A task name that is neither built in nor registered."""
+
+
+class Interrupted(ForgeError):
+    """The user stopped a long job (Ctrl-C) after it saved its progress; the CLI exits with status 130."""

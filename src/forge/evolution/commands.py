@@ -10,22 +10,9 @@ from typing import Any, List, Optional
 import typer
 from rich.console import Console
 
-from forge.errors import ConfigError, ForgeError
+from forge.errors import ConfigError
 
 console = Console(stderr=True)
-
-
-def _guard(fn: Any) -> Any:
-    from forge.evolution.loop import RunInterrupted
-
-    try:
-        return fn()
-    except RunInterrupted as exc:
-        console.print(f"[yellow]{exc}[/]")
-        raise typer.Exit(130) from None
-    except ForgeError as exc:
-        console.print(f"[bold red]error:[/] {exc}")
-        raise typer.Exit(2) from None
 
 
 def default_designer() -> str:
@@ -96,6 +83,8 @@ def _task_files(ctx: typer.Context) -> list[str]:
 
 
 def register(app: typer.Typer) -> None:
+    from forge.cli import _guard
+
     @app.command("evolve")
     def evolve_command(
         ctx: typer.Context,

@@ -33,7 +33,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from forge.adapt.candidate import CandidateResult
-from forge.errors import ConfigError, ForgeError
+from forge.errors import ConfigError, ForgeError, Interrupted
 from forge.evolution import database as dbf
 from forge.evolution.config import EvolutionConfig, RunConfig
 from forge.evolution.methods import Method
@@ -46,7 +46,7 @@ _MIGRATION_KEY = 1_000_000  # spawn-key slot for per-generation draws that belon
 _INITIAL_KEY = 1_000_001
 
 
-class RunInterrupted(ForgeError):
+class RunInterrupted(Interrupted):
     """Ctrl-C stopped the run; everything finished so far is on disk."""
 
 

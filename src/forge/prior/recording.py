@@ -16,6 +16,7 @@ import numpy as np
 from forge.errors import ForgeError
 from forge.io import atomic_write_bytes
 from forge.tasks import TaskSpec, embodiment_tasks
+from forge.tasks.rollout import episode_steps
 from forge.prior.buffer import ALIASES, EpisodeBuffer
 
 
@@ -68,20 +69,14 @@ def record_episode(
     seed: int | None,
 ) -> dict[str, Any]:
     """One episode of ``policy`` (which returns env-space actions), with every stored field."""
-    obs, _ = env.reset(seed=seed)
     o, a, n, term, trunc, rows = [], [], [], [], [], []
-    done = False
-    while not done:
-        action = np.asarray(policy(obs), np.float32)
-        nxt, reward, terminated, truncated, info = env.step(action)
-        info = dict(info, env_reward=float(reward))
-        o.append(np.asarray(obs, np.float32))
-        a.append(action)
-        n.append(np.asarray(nxt, np.float32))
-        term.append(bool(terminated))
-        trunc.append(bool(truncated))
-        rows.append(reader(env, nxt, action, info))
-        obs, done = nxt, bool(terminated or truncated)
+    for step in episode_steps(env, policy, seed):
+        o.append(np.asarray(step.obs, np.float32))
+        a.append(step.action)
+        n.append(np.asarray(step.next_obs, np.float32))
+        term.append(step.terminated)
+        trunc.append(step.truncated)
+        rows.append(reader(env, step.next_obs, step.action, step.info))
     return {
         "observations": np.stack(o), "actions": np.stack(a), "next_observations": np.stack(n),
         "terminated": np.asarray(term), "truncated": np.asarray(trunc), "fields": stack_rows(rows, reader.shapes),

@@ -6,7 +6,7 @@ Every learner evaluates through :func:`evaluate`, so fitness is computed one way
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Iterator
 
 import gymnasium as gym
 import numpy as np
@@ -57,34 +57,69 @@ def _stack(rows: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     return {k: np.stack([np.asarray(r[k]) for r in rows]) for k in rows[0]}
 
 
+@dataclass
+class Step:
+    """One env step: the observation acted on, the action, and what the env returned."""
+
+    obs: np.ndarray
+    action: np.ndarray
+    next_obs: np.ndarray
+    reward: float
+    terminated: bool
+    truncated: bool
+    info: dict
+
+
+def episode_steps(
+    env: gym.Env, policy: Policy, seed: int | None = None, on_reset: Callable[[np.ndarray], None] | None = None
+) -> Iterator[Step]:
+    """Run one episode of ``policy`` until termination or truncation, yielding every step.
+
+    The env reward is added to ``info`` as ``info["env_reward"]`` (reward readers may use it);
+    ``on_reset`` sees the reset observation before the first step. Every recorder of episodes
+    (evaluation, buffers, demonstrations) steps through this one loop.
+    """
+    obs, _ = env.reset(seed=seed)
+    if on_reset is not None:
+        on_reset(obs)
+    done = False
+    while not done:
+        action = np.asarray(policy(obs), dtype=np.float32)
+        nxt, reward, terminated, truncated, info = env.step(action)
+        step = Step(obs, action, nxt, float(reward), bool(terminated), bool(truncated), dict(info, env_reward=float(reward)))
+        yield step
+        obs, done = nxt, step.terminated or step.truncated
+
+
 def run_episode(
     task: TaskSpec, env: gym.Env, policy: Policy, seed: int | None = None, record_frames: bool = False
 ) -> Episode:
     """One episode until termination or truncation. The env reward reaches readers as ``info["env_reward"]``."""
-    obs, _ = env.reset(seed=seed)
-    observations, actions, rewards, inputs, signals, frames = [np.asarray(obs)], [], [], [], [], []
-    if record_frames:
-        frames.append(env.render())
-    terminated = truncated = False
-    while not (terminated or truncated):
-        action = np.asarray(policy(obs), dtype=np.float32)
-        obs, reward, terminated, truncated, info = env.step(action)
-        info = dict(info, env_reward=float(reward))
+    observations, actions, rewards, inputs, signals, frames = [], [], [], [], [], []
+
+    def reset(obs: np.ndarray) -> None:
         observations.append(np.asarray(obs))
-        actions.append(action)
-        rewards.append(float(reward))
-        inputs.append(task.read_reward_inputs(env, obs, action, info))
-        signals.append(task.read_signals(env, obs, action, info))
         if record_frames:
             frames.append(env.render())
+
+    last = None
+    for step in episode_steps(env, policy, seed, on_reset=reset):
+        observations.append(np.asarray(step.next_obs))
+        actions.append(step.action)
+        rewards.append(step.reward)
+        inputs.append(task.read_reward_inputs(env, step.next_obs, step.action, step.info))
+        signals.append(task.read_signals(env, step.next_obs, step.action, step.info))
+        if record_frames:
+            frames.append(env.render())
+        last = step
     return Episode(
         observations=np.stack(observations).astype(np.float32),
         actions=np.stack(actions),
         env_rewards=np.asarray(rewards, dtype=np.float64),
         reward_inputs=_stack(inputs),
         signals=_stack(signals),
-        terminated=bool(terminated),
-        truncated=bool(truncated),
+        terminated=bool(last and last.terminated),
+        truncated=bool(last and last.truncated),
         frames=frames,
     )
 
