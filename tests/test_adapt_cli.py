@@ -62,3 +62,22 @@ def test_collect_records_episodes_for_pretraining(checkpoint_dir, tmp_path):
     data = np.load(out)
     assert list(data["episode_lengths"]) == [1000, 1000]
     assert data["observations"].shape == (2000, 17) and data["actions"].shape == (2000, 6)
+
+
+def test_videos_follow_the_body_with_the_model_tracking_camera():
+    import types
+
+    from forge.adapt.video import follow_with_tracking_camera
+    from forge.tasks import get_task
+
+    env = get_task("cheetah-run").make_env(render_mode="rgb_array")
+    try:
+        assert follow_with_tracking_camera(env)
+        import mujoco
+
+        assert env.unwrapped.mujoco_renderer.camera_id == mujoco.mj_name2id(
+            env.unwrapped.model, mujoco.mjtObj.mjOBJ_CAMERA, "track")
+        assert not follow_with_tracking_camera(env, name="no-such-camera")
+    finally:
+        env.close()
+    assert not follow_with_tracking_camera(types.SimpleNamespace(unwrapped=object()))  # not a MuJoCo env

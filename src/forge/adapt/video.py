@@ -23,6 +23,7 @@ def record_video(
     try:
         limit = {} if max_steps is None else {"max_episode_steps": int(max_steps)}
         env = task.make_env(render_mode="rgb_array", **limit)
+        follow_with_tracking_camera(env)
         episode = run_episode(task, env, policy, seed=seed, record_frames=True)
         env_fps = int(env.metadata.get("render_fps", 30))
         env.close()
@@ -39,3 +40,20 @@ def record_video(
     imageio.mimsave(tmp, frames, fps=fps or env_fps)
     os.replace(tmp, path)
     return path
+
+
+def follow_with_tracking_camera(env, name: str = "track") -> bool:
+    """Render through the model's tracking camera when it has one (Gymnasium's cheetah and humanoids
+    define ``track``, which follows the body's centre of mass); the default free camera stays put and
+    a runner leaves the frame within seconds. Returns whether the camera was switched."""
+    renderer = getattr(env.unwrapped, "mujoco_renderer", None)
+    model = getattr(env.unwrapped, "model", None)
+    if renderer is None or model is None or not hasattr(renderer, "camera_id"):
+        return False
+    import mujoco
+
+    camera = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+    if camera < 0:
+        return False
+    renderer.camera_id = camera
+    return True
