@@ -120,3 +120,15 @@ def compute_reward(observation):
         assert r.ok, r.error
         errors[residual] = r.metrics["curve"][-1]["q_td_error"]
     assert errors[True] < 0.8 * errors[False]
+
+
+def test_checkpoint_of_live_tensors_holds_detached_host_copies():
+    import torch
+
+    weight = torch.nn.Parameter(torch.ones(3))
+    ckpt = Checkpoint.of("forge-sf", {"w": weight}, {"task": "t"})
+    with torch.no_grad():
+        weight.add_(1.0)  # training goes on after the checkpoint was taken
+    assert torch.equal(ckpt.tensors["w"], torch.ones(3))
+    assert ckpt.tensors["w"].device.type == "cpu" and not ckpt.tensors["w"].requires_grad
+    assert ckpt.meta == {"task": "t"}

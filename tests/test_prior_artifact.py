@@ -116,6 +116,16 @@ def test_save_load_identical_outputs(tmp_path):
     assert back.act(obs.numpy(), z[0].numpy()).shape == (9, 2)
 
 
+def test_prior_moves_to_a_device_and_keeps_its_buffer_on_the_host():
+    prior = _prior()
+    assert prior.to("cpu") is prior  # already there: no copy
+    moved = prior.to("meta")  # a device without memory: checks the move without needing a GPU
+    tensors = [moved.phi_mean, moved.cov, moved.cov_pinv]
+    tensors += [t for m in (moved.phi, moved.actor, moved.sf) for t in [*m.parameters(), *m.buffers()]]
+    assert all(t.device.type == "meta" for t in tensors)
+    assert moved.device.type == "meta" and moved.buffer is prior.buffer and moved.manifest == prior.manifest
+    assert prior.device.type == "cpu" and prior.phi.obs_loc.device.type == "cpu"  # the original is untouched
+
 def test_features_are_centred_and_gradient_free():
     prior = _prior()
     obs = torch.randn(3, 6, requires_grad=True)

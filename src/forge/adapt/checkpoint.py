@@ -26,6 +26,12 @@ class Checkpoint:
     tensors: dict[str, Any]
     meta: dict[str, Any] = field(default_factory=dict)
 
+    @classmethod
+    def of(cls, kind: str, tensors: dict[str, Any], meta: dict[str, Any]) -> "Checkpoint":
+        """A checkpoint of live training tensors: detached host copies, so it neither changes when
+        training goes on nor needs a GPU where it is sent (a Ray driver may have none)."""
+        return cls(kind=kind, tensors={k: v.detach().to("cpu", copy=True) for k, v in tensors.items()}, meta=dict(meta))
+
     def save(self, directory: str | Path) -> Path:
         directory = Path(directory)
         atomic_write_bytes(directory / TENSORS_FILE, tensors_to_bytes(self.tensors))

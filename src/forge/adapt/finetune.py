@@ -140,6 +140,7 @@ class SFFineTuner:
         seed: int = 0,
         device: str = "cpu",
     ):
+        prior = prior.to(device)  # phi must run where the batches live (a worker may get a CPU-loaded prior)
         self.prior, self.task, self.reward, self.cfg, self.seed, self.device = prior, task, reward, config, seed, device
         torch.manual_seed(seed)
         env = task.make_env()
@@ -358,9 +359,9 @@ def fresh_networks(actor: torch.nn.Module, sf: torch.nn.Module) -> tuple[torch.n
 def sf_checkpoint(actor: torch.nn.Module, sf: torch.nn.Module, fit: SkillFit, meta: dict[str, Any]) -> Checkpoint:
     tensors = {f"actor.{k}": v for k, v in actor.state_dict().items()}
     tensors.update({f"sf.{k}": v for k, v in sf.state_dict().items()})
-    tensors["z"] = fit.z.detach()
-    tensors["z_hat"] = fit.z_hat.detach()
-    return Checkpoint(kind=SF_KIND, tensors=tensors, meta=dict(meta))
+    tensors["z"] = fit.z
+    tensors["z_hat"] = fit.z_hat
+    return Checkpoint.of(SF_KIND, tensors, meta)
 
 
 def load_sf_weights(actor: torch.nn.Module, sf: torch.nn.Module, checkpoint: Checkpoint) -> None:

@@ -44,9 +44,9 @@ def make_sac(env, config: AdaptConfig, seed: int, device: str, learning_starts: 
 
 def sac_checkpoint(model, task: TaskSpec, config: AdaptConfig, env_steps: int) -> Checkpoint:
     tensors = {f"policy.{k}": v for k, v in model.policy.state_dict().items()}
-    tensors["log_ent_coef"] = model.log_ent_coef.detach()
+    tensors["log_ent_coef"] = model.log_ent_coef
     meta = {"task": task.name, "obs_dim": task.obs_dim, "act_dim": task.act_dim, "hidden": config.sac_hidden, "env_steps": env_steps}
-    return Checkpoint(kind=SAC_KIND, tensors=tensors, meta=meta)
+    return Checkpoint.of(SAC_KIND, tensors, meta)
 
 
 def load_sac_weights(model, checkpoint: Checkpoint) -> None:

@@ -12,6 +12,8 @@ Nothing is pickled; ``manifest.json`` is written last, so a directory that has i
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -62,6 +64,22 @@ class SkillPrior:
     @property
     def device(self) -> torch.device:
         return self.phi_mean.device
+
+    def to(self, device: str | torch.device) -> "SkillPrior":
+        """This prior with its networks and statistics on ``device`` (the buffer stays in host memory);
+        ``self`` when it is already there. Fine-tuning on a GPU needs φ where the batches are."""
+        device = torch.device(device)
+        if self.device == device or (device.type == "cuda" and device.index is None and self.device.type == "cuda"):
+            return self
+        return dataclasses.replace(
+            self,
+            phi=copy.deepcopy(self.phi).to(device),
+            actor=copy.deepcopy(self.actor).to(device),
+            sf=copy.deepcopy(self.sf).to(device),
+            phi_mean=self.phi_mean.to(device),
+            cov=self.cov.to(device),
+            cov_pinv=self.cov_pinv.to(device),
+        )
 
     def features(self, obs: torch.Tensor) -> torch.Tensor:
         """Centred features φ̃(s) = φ(s) - μ, without gradient (rows of Φ in skill inference)."""
