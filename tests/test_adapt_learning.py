@@ -1,9 +1,10 @@
 """Learning, not just running (slow): fine-tuning on the shipped cheetah prior beats the prior's
-zero-shot policy on the task fitness. Run with `pytest -m slow tests/test_adapt_learning.py`."""
+zero-shot policy and SB3 SAC from scratch at the same budget on the task fitness (DESIGN §12: a
+learner that runs is not a learner that learns). Run with `pytest -m slow tests/test_adapt_learning.py`."""
 
 import pytest
 
-from forge.adapt import AdaptConfig
+from forge.adapt import AdaptConfig, train_candidate
 from forge.adapt.finetune import SFFineTuner
 from forge.adapt.reward_env import CandidateReward
 from forge.prior import SkillPrior
@@ -33,3 +34,7 @@ def test_fine_tuning_beats_the_zero_shot_prior_policy():
         tuner.train(8000)
         tuned.append(evaluate(task, tuner.policy(), 1).fitness)
     assert max(tuned) > baseline + 0.3, (baseline, tuned)
+    # the from-scratch baseline on the same reward and budget (its default 5000 random warm-up steps)
+    sac = train_candidate(task, source, None, 8000, AdaptConfig.preset("cpu", eval_episodes=1), learner="sb3-sac", seed=0)
+    assert sac.ok, sac.error
+    assert max(tuned) > sac.fitness + 0.3, (tuned, sac.fitness)
