@@ -50,7 +50,7 @@ def score(task, tuner: SFFineTuner, reward) -> dict[str, float]:
     episode = rollout(task, tuner.policy(), 1, seed=10_000)[0]
     out = {"fitness": float(task.fitness(episode.signals))}
     if isinstance(reward, LinearFeatureReward):
-        out["shadow"] = float(reward.rewards(episode.observations[1:]).mean())
+        out["shadow"] = reward.episode_mean(episode)
     return out
 
 

@@ -26,8 +26,7 @@ def prior():
 
 
 def mean_linear_reward(task, policy, reward: LinearFeatureReward) -> float:
-    episode = rollout(task, policy, 1, seed=10_000)[0]
-    return float(reward.rewards(episode.observations[1:]).mean())
+    return reward.episode_mean(rollout(task, policy, 1, seed=10_000)[0])
 
 
 def test_linear_shadow_is_fitted_exactly_and_checks_its_input(prior):

@@ -49,6 +49,10 @@ class LinearFeatureReward:
     def rewards(self, observations: np.ndarray) -> np.ndarray:
         return (self.prior.features_of(observations) @ self.weights).cpu().numpy()
 
+    def episode_mean(self, episode: Any) -> float:
+        """Mean per-step reward of a recorded :class:`~forge.tasks.rollout.Episode` (post-step states)."""
+        return float(self.rewards(episode.observations[1:]).mean())
+
     def step_reward(self, env: gym.Env, obs: np.ndarray, action: np.ndarray, info: Mapping[str, Any]) -> tuple[float, dict]:
         return float(self.rewards(np.asarray(obs)[None])[0]), {}
 

@@ -39,8 +39,7 @@ def _task_body(job: CandidateJob, trainer: str | Trainer, prior: Any, events: An
 
     held = ray.get_runtime_context().get_assigned_resources()
     set_threads(threads if threads is not None else max(1, int(round(held.get("CPU", 1)))))
-    if prior is not None and held.get("GPU", 0) > 0 and hasattr(prior, "to"):
-        prior = prior.to("cuda")
+    # the learner puts the prior on its own device (SFFineTuner calls prior.to), so nothing moves here
     # Wait for the start report to land: the driver's time limit counts from it, and a worker that
     # dies later (a crashing candidate) may take unsent async calls with it.
     ray.get(events.report.remote("start", job.id, 0))
