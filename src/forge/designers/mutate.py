@@ -40,6 +40,7 @@ import numpy as np
 from forge.designers.base import ParentInfo, Proposal, UsageCounter, check_count, empty_usage, stable_hash
 from forge.designers.checks import Checker, checker_for, reward_error_types
 from forge.errors import ForgeError
+from forge.rewards.parsing import parse
 from forge.tasks.spec import TaskSpec
 
 log = logging.getLogger(__name__)
@@ -194,7 +195,7 @@ def _loads_in(stmts: Sequence[ast.stmt], name: str) -> int:
 def parse_program(source: str) -> Program:
     """Split a reward module into the parts the operators edit (see :class:`Program`)."""
     try:
-        module = ast.parse(source)
+        module = parse(source)
     except SyntaxError as exc:
         raise ForgeError(f"reward source does not parse: {exc.msg} (line {exc.lineno})") from None
     funcs = [s for s in module.body if isinstance(s, ast.FunctionDef) and s.name == FUNCTION]
@@ -845,7 +846,7 @@ def _blend(task: TaskSpec, a: Program, b: Program, mix_a: float, mix_b: float) -
         f"    {components}[{key} + '_b' if {key} in {components} else {key}] = {value}\n"
         f"return ({reward}, {components})\n"
     )
-    body += ast.parse(text).body
+    body += parse(text).body
     func = ast.FunctionDef(name=FUNCTION, args=args, body=body, decorator_list=[], returns=returns, type_params=[], lineno=0)
     module = a.module_stmts + b.module_stmts
     return unparse_module(module, func, a.module_doc), f"blended parent A (x{mix_a:g}) and parent B (x{mix_b:g}) as whole programs"

@@ -17,6 +17,7 @@ import ast
 import re
 
 from forge.rewards.errors import RewardError
+from forge.rewards.parsing import parse
 
 FUNCTION_NAME = "compute_reward"
 MAX_TEXT_CHARS = 200_000
@@ -211,7 +212,7 @@ def _indent(line: str) -> int:
 
 def _parses(src: str) -> bool:
     try:
-        ast.parse(src)
+        parse(src)
     except (SyntaxError, ValueError, RecursionError, MemoryError):
         return False
     return True
@@ -219,7 +220,7 @@ def _parses(src: str) -> bool:
 
 def _tree(src: str) -> ast.Module | None:
     try:
-        return ast.parse(src)
+        return parse(src)
     except (SyntaxError, ValueError, RecursionError, MemoryError):
         return None
 

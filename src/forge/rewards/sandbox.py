@@ -27,6 +27,7 @@ import numpy as np
 from forge.rewards.allowlist import ALLOWED_MODULES, SAFE_BUILTIN_NAMES
 from forge.rewards.errors import RewardError, shorten, where
 from forge.rewards.extract import FUNCTION_NAME
+from forge.rewards.parsing import compile_tree
 from forge.rewards.validate import parse_source
 
 
@@ -86,7 +87,7 @@ def compile_program(source: str) -> CompiledProgram:
     ast.fix_missing_locations(tree)
     filename = program_filename(source)
     try:
-        code = compile(tree, filename, "exec")
+        code = compile_tree(tree, filename)
     except (SyntaxError, ValueError, RecursionError, MemoryError) as exc:
         raise RewardError(f"the program cannot be compiled: {exc}", stage="parse") from None
     lines = source.splitlines(keepends=True)

@@ -27,6 +27,7 @@ from forge.rewards.allowlist import (
 )
 from forge.rewards.errors import RewardError, shorten
 from forge.rewards.extract import FUNCTION_NAME
+from forge.rewards.parsing import parse
 
 if TYPE_CHECKING:
     from forge.tasks.spec import TaskSpec
@@ -92,7 +93,7 @@ def parse_source(source: str) -> ast.Module:
             stage="parse",
         )
     try:
-        return ast.parse(source, filename="<reward>")
+        return parse(source, filename="<reward>")
     except SyntaxError as exc:
         text = exc.text.strip() if exc.text else None
         raise RewardError(
