@@ -1,6 +1,8 @@
-"""Learning, not just running (slow): fine-tuning on the shipped cheetah prior beats the prior's
-zero-shot policy and SB3 SAC from scratch at the same budget on the task fitness (DESIGN §12: a
-learner that runs is not a learner that learns). Run with `pytest -m slow tests/test_adapt_learning.py`."""
+"""Learning, not just running (slow): on the shipped cheetah prior, fine-tuning from pi0/psi0 learns
+to run within 5000 env steps and beats both fresh networks on the same features and SB3 SAC from
+scratch at the same budget, on the task fitness and on two seeds (a learner that runs is not a
+learner that learns; benchmarks/RESULTS.md has the curves over three seeds).
+Run with `pytest -m slow tests/test_adapt_learning.py` (about 5 minutes on one core)."""
 
 import pytest
 
@@ -13,9 +15,18 @@ from forge.rewards import RewardProgram
 from forge.tasks import evaluate, get_task
 
 pytestmark = pytest.mark.slow
+BUDGET = 5000
 
 
-def test_fine_tuning_beats_the_zero_shot_prior_policy():
+def _fine_tuned(task, prior, program, start: str, seed: int) -> tuple[float, float]:
+    tuner = SFFineTuner(prior, task, CandidateReward(task, program), AdaptConfig.preset("cpu", initial_policy=start), seed=seed)
+    zero_shot = evaluate(task, tuner.policy(), 1).fitness
+    tuner.train(BUDGET)
+    return zero_shot, evaluate(task, tuner.policy(), 2).fitness
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_prior_start_beats_fresh_networks_and_sac_from_scratch(seed):
     import torch
 
     torch.set_num_threads(1)
@@ -23,18 +34,11 @@ def test_fine_tuning_beats_the_zero_shot_prior_policy():
     prior = SkillPrior.load(packaged_prior())
     source = (task.starter_dir / "forward_velocity.py").read_text()
     program = RewardProgram.from_source(source, task)
-    zero_shot = SFFineTuner(prior, task, CandidateReward(task, program), AdaptConfig.preset("cpu", initial_policy="prior"))
-    baseline = evaluate(task, zero_shot.policy(), 1).fitness
-    # the starter (velocity minus effort) is only partly expressed by this small prior's features
-    # (R^2 0.26 here); a fit near zero would mean the relabel/feature pipeline is broken
-    assert zero_shot.fit.r2 > 0.15
-    tuned = []
-    for seed in (0, 2):  # learning at this budget is seed-sensitive (benchmarks/RESULTS.md): best of two
-        tuner = SFFineTuner(prior, task, CandidateReward(task, program), AdaptConfig.preset("cpu"), seed=seed)
-        tuner.train(8000)
-        tuned.append(evaluate(task, tuner.policy(), 1).fitness)
-    assert max(tuned) > baseline + 0.3, (baseline, tuned)
-    # the from-scratch baseline on the same reward and budget (its default 5000 random warm-up steps)
-    sac = train_candidate(task, source, None, 8000, AdaptConfig.preset("cpu", eval_episodes=1), learner="sb3-sac", seed=0)
+    assert AdaptConfig.preset("cpu").initial_policy == "prior"  # the paper's rule is the default start
+    zero_shot, from_prior = _fine_tuned(task, prior, program, "prior", seed)
+    _, fresh = _fine_tuned(task, prior, program, "fresh", seed)
+    sac = train_candidate(task, source, None, BUDGET, AdaptConfig.preset("cpu", eval_episodes=2), learner="sb3-sac", seed=seed)
     assert sac.ok, sac.error
-    assert max(tuned) > sac.fitness + 0.3, (tuned, sac.fitness)
+    assert from_prior >= 1.0, (zero_shot, from_prior)  # it runs: fine-tuning did the work, not the zero-shot policy
+    assert from_prior > zero_shot + 0.5, (zero_shot, from_prior)
+    assert from_prior > fresh + 0.3 and from_prior > sac.fitness + 0.3, (from_prior, fresh, sac.fitness)

@@ -65,11 +65,12 @@ def test_fine_tuning_from_pi0_raises_the_return_of_a_linear_reward(prior):
 
 
 def test_auto_start_inherits_pi0_only_for_rewards_the_features_express():
-    auto = AdaptConfig.preset("cpu")
-    assert auto.initial_policy == "auto" and auto.prior_min_r2 == 0.8
+    assert AdaptConfig.preset("cpu").initial_policy == "prior"  # the paper's rule is the default start
+    auto = AdaptConfig.preset("cpu", initial_policy="auto")
+    assert auto.prior_min_r2 == 0.8
     assert starting_point(auto, 0.26) == "fresh"
     assert starting_point(auto, 0.8) == "prior"
-    assert starting_point(AdaptConfig.preset("cpu", prior_min_r2=0.2), 0.26) == "prior"
+    assert starting_point(AdaptConfig.preset("cpu", initial_policy="auto", prior_min_r2=0.2), 0.26) == "prior"
     assert starting_point(AdaptConfig.preset("paper"), 0.0) == "prior"  # the paper's rule: always pi0
     assert starting_point(AdaptConfig.preset("cpu", initial_policy="fresh"), 1.0) == "fresh"
     with pytest.raises(ConfigError, match="initial_policy"):

@@ -53,3 +53,19 @@ def test_r2_from_sufficient_statistics_matches_a_direct_computation():
     direct = 1 - float((residual**2).sum()) / float(((r.double() - r.double().mean()) ** 2).sum())
     assert fit.r2 == pytest.approx(direct, abs=1e-4)
     assert 0.7 < fit.r2 < 0.9  # signal variance 4, noise variance 1 -> R^2 = 0.8
+
+
+def test_intercept_recovers_z_and_the_mean_reward_and_refits_exactly():
+    torch.manual_seed(3)
+    phi = torch.randn(4000, 8)
+    phi = phi - phi.mean(0)  # centred, as phi~ is
+    z_true = torch.randn(8)
+    r = phi @ z_true + 2.5 + 0.01 * torch.randn(4000)
+    plain = fit_skill(phi, r)
+    fit = fit_skill(phi, r, intercept=True)
+    assert fit.bias == pytest.approx(2.5, abs=0.01)
+    assert torch.allclose(fit.z, z_true, atol=0.01)
+    assert fit.r2 > 0.999 and plain.r2 < fit.r2  # the constant is unexplained variance without b
+    both = refit_skill(fit_skill(phi[:1500], r[:1500], intercept=True), phi[1500:], r[1500:], ridge=1e-6)
+    assert torch.allclose(both.z, fit.z, atol=1e-5) and both.bias == pytest.approx(fit.bias, abs=1e-6)
+    assert both.r2 == pytest.approx(fit.r2, abs=1e-9)

@@ -21,7 +21,7 @@ def test_quickstart_pretrains_once_then_reuses_the_cached_prior(tmp_path, monkey
     assert len(first["best_fitness_per_generation"]) == 2
     report = tmp_path / "run1" / "report.html"
     assert report.is_file() and (tmp_path / "run1" / "fitness.png").is_file()
-    manifest = json.loads((cache_root() / "priors" / "cheetah-quickstart-v1" / "manifest.json").read_text())
+    manifest = json.loads((cache_root() / "priors" / "cheetah-quickstart-v2" / "manifest.json").read_text())
     assert manifest["env_steps"] == 1200
 
     calls = []
@@ -29,3 +29,20 @@ def test_quickstart_pretrains_once_then_reuses_the_cached_prior(tmp_path, monkey
     second = run_quickstart(tmp_path / "run2", settings=TINY)
     assert calls == []  # the cached prior was reused
     assert second["best_fitness_per_generation"] == first["best_fitness_per_generation"]  # same seed, same run
+
+
+def test_quickstart_seed_option_reaches_the_run(monkeypatch, tmp_path):
+    from typer.testing import CliRunner
+
+    from forge.cli import build_app
+
+    seen = []
+
+    def fake(out, settings=None, console=None):
+        seen.append(settings)
+        return {"best_fitness_per_generation": [0.1], "wall_time_s": 1.0, "designer": "mutate", "report": "r.html"}
+
+    monkeypatch.setattr("forge.quickstart.run_quickstart", fake)
+    res = CliRunner().invoke(build_app(), ["quickstart", "--seed", "3", "--out", str(tmp_path / "q")])
+    assert res.exit_code == 0, res.output
+    assert seen[0].seed == 3 and seen[0].prior_seed == 0

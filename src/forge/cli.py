@@ -78,13 +78,14 @@ def tasks_command(as_json: bool = typer.Option(False, "--json", help="Print a JS
 @app.command("quickstart")
 def quickstart_command(
     out: Optional[Path] = typer.Option(None, "--out", help="Run directory (default: runs/quickstart-<time>)."),
+    seed: int = typer.Option(0, "--seed", help="Run seed: proposals, island draws and fine-tuning (the prior stays the same)."),
 ) -> None:
     """Evolve rewards for cheetah-run on a small shipped or cached prior: 3 generations, a few minutes."""
 
     def run() -> None:
-        from forge.quickstart import run_quickstart
+        from forge.quickstart import QuickstartSettings, run_quickstart
 
-        summary = run_quickstart(out, console=console)
+        summary = run_quickstart(out, settings=QuickstartSettings(seed=seed), console=console)
         best = summary["best_fitness_per_generation"]
         out_line = ", ".join(f"gen {i}: {b:.3f}" if b is not None else f"gen {i}: -" for i, b in enumerate(best))
         console.print(f"best fitness (forward velocity, m/s) per generation: {out_line}")

@@ -18,7 +18,7 @@ from typing import Any
 
 from rich.console import Console
 
-PRIOR_NAME = "cheetah-quickstart-v1"
+PRIOR_NAME = "cheetah-quickstart-v2"
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,8 @@ class QuickstartSettings:
     budget: int = 5_000
     eval_episodes: int = 2
     executor: str = "ray"  # two candidates at once on two cores (one torch thread each)
-    seed: int = 0
+    seed: int = 0  # the run's seed (proposals, island draws, fine-tuning); `forge quickstart --seed N`
+    prior_seed: int = 0  # the prior made when none is shipped; one prior serves every run seed
 
     def pretrain_command(self, out: str) -> str:
         return (
@@ -74,7 +75,7 @@ def ensure_prior(settings: QuickstartSettings, console: Console) -> Path:
         f"prior: none cached yet; pretraining one now (once), the same as\n  {settings.pretrain_command(str(cached))}"
     )
     config = PriorConfig.preset(
-        "cpu", explore_steps=settings.explore_steps, train_steps=settings.train_steps, seed=settings.seed
+        "cpu", explore_steps=settings.explore_steps, train_steps=settings.train_steps, seed=settings.prior_seed
     )
     pretrain(settings.embodiment, config, cached, buffer_variant="rnd", progress=True)
     return cached

@@ -35,10 +35,12 @@ class AdaptConfig:
     """What a child without a parent starts from: "prior" (pi0 and psi0, the paper's rule), "fresh"
     (new actor and psi networks of the prior's sizes, on the prior's frozen features phi) or "auto"
     (pi0/psi0 when the skill fit's R^2 reaches ``prior_min_r2``, fresh otherwise). See
-    benchmarks/RESULTS.md for what each start learned at CPU scale."""
+    benchmarks/RESULTS.md for what each start learned at CPU scale (R^2 did not predict it)."""
     prior_min_r2: float = 0.8
     refit_every: int = 1000
     ridge: float = 1e-6
+    skill_intercept: bool = False
+    """Fit r ~ phi~^T z + b instead of phi~^T z (see forge.adapt.skill); b moves no action."""
     online_capacity: int = 1_000_000
     # SB3 SAC baselines (REvolve-auto, inherit-only)
     sac_lr: float = 3e-4
@@ -90,11 +92,11 @@ class AdaptConfig:
 
 
 PRESETS: dict[str, AdaptConfig] = {
-    # Measured on a 2-core machine with the 30-episode cheetah prior (benchmarks/RESULTS.md): fresh
-    # actor/psi on the prior's features at lr 1e-3 with online minibatches learned to run within 8K
-    # steps in 2 of 3 seeds, where pi0/psi0 got stuck (the velocity reward's R^2 on phi~ is 0.26);
-    # on a reward inside the features' span (R^2 1) pi0/psi0 started ahead. "auto" picks by R^2.
-    "cpu": AdaptConfig(lr=1e-3, offline_fraction=0.0, initial_policy="auto", relabel_size=100_000),
+    # Measured on a 2-core machine (benchmarks/RESULTS.md, "Making the prior pay"): on a cheetah prior
+    # whose exploration covers upright running, pi0/psi0 fine-tuned at lr 1e-3 with online minibatches
+    # runs at 1.9-2.6 m/s after 5K steps, ahead of fresh networks and SB3 SAC; so the paper's rule
+    # (every generation-0 child starts from pi0/psi0) is the default here too.
+    "cpu": AdaptConfig(lr=1e-3, offline_fraction=0.0, initial_policy="prior", relabel_size=100_000),
     "paper": AdaptConfig(lr=1e-4, batch_size=1024, offline_fraction=0.5),
 }
 

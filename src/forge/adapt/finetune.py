@@ -147,7 +147,7 @@ class SFFineTuner:
         self.scale = ActionScale(env.action_space)
         env.close()
         self.offline = relabel_prior(prior, reward, config.relabel_size, seed, device, self.scale)
-        self.fit = fit_skill(self.offline.phi_next, self.offline.reward, config.ridge)
+        self.fit = fit_skill(self.offline.phi_next, self.offline.reward, config.ridge, intercept=config.skill_intercept)
         self.initial_fit = self.fit.to_dict()
         self.d = int(self.offline.phi_next.shape[1])
         self.start = "parent" if init is not None else starting_point(config, self.fit.r2)

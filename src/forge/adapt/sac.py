@@ -67,8 +67,13 @@ def train_sac(
     seed: int,
     device: str,
     progress: Callable[[int], None] | None = None,
+    on_model: Callable[[Any], None] | None = None,
 ) -> tuple[Any, Checkpoint, dict[str, Any]]:
-    """Train SB3 SAC under the candidate reward for ``budget`` env steps, logging in chunks."""
+    """Train SB3 SAC under the candidate reward for ``budget`` env steps, logging in chunks.
+
+    ``on_model`` receives the SB3 model before learning starts, so a caller that evaluates the
+    policy during training (learning curves) can reach it from its ``progress`` callback.
+    """
     from stable_baselines3.common.callbacks import BaseCallback
 
     env = CandidateRewardWrapper(task.make_env(), reward)
@@ -77,6 +82,8 @@ def train_sac(
     model = make_sac(env, config, seed, device, learning_starts)
     if init is not None:
         load_sac_weights(model, init)
+    if on_model is not None:
+        on_model(model)
 
     chunks: list[dict[str, Any]] = []
 

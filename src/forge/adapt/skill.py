@@ -3,6 +3,12 @@
 z* = argmin ||Phi z - r||^2 + lambda ||z||^2 over a relabeled subset of the prior's buffer. The actor
 and successor features are conditioned on the direction z_hat = sqrt(d) z*/||z*|| (the sphere they were
 pretrained on), while values use the unnormalised z* so they stay in reward units.
+
+With ``intercept=True`` the fit is r ~ Phi z + b. The features are centred (phi~ = phi - mu) and most
+rewards are not, so without b the mean reward has to be imitated by some direction of z*, which
+tilts the skill the actor is conditioned on. b is a constant per step: it shifts every value by
+b / (1 - gamma) and changes no action, so only z* reaches the networks (the residual critic still
+learns r - phi~^T z*, b included).
 """
 
 from __future__ import annotations
@@ -23,9 +29,11 @@ class SkillFit:
     count: int
     r_sum: float = 0.0  # sum of r and of r^2: with gram and moment, the exact R^2 over every row so far
     r_sq_sum: float = 0.0
+    intercept: bool = False  # gram and moment then carry a trailing constant feature
+    bias: float = 0.0  # b of r ~ phi~^T z + b (0 without an intercept)
 
     def to_dict(self) -> dict:
-        return {"r2": self.r2, "z_norm": float(self.z.norm()), "rows": self.count}
+        return {"r2": self.r2, "z_norm": float(self.z.norm()), "rows": self.count, "bias": self.bias}
 
 
 def normalize_skill(z: torch.Tensor) -> torch.Tensor:
@@ -34,24 +42,33 @@ def normalize_skill(z: torch.Tensor) -> torch.Tensor:
     return np.sqrt(d) * z / norm
 
 
-def solve_skill(gram: torch.Tensor, moment: torch.Tensor, count: int, ridge: float) -> torch.Tensor:
-    """Ridge solution from sufficient statistics; the ridge is relative to the mean feature energy."""
-    d = gram.shape[0]
-    scale = float(torch.trace(gram)) / max(d, 1)
-    reg = ridge * max(scale, 1e-12) * torch.eye(d, dtype=gram.dtype, device=gram.device)
-    return torch.linalg.solve(gram + reg, moment)
+def solve_skill(gram: torch.Tensor, moment: torch.Tensor, count: int, ridge: float, free: int = 0) -> torch.Tensor:
+    """Ridge solution from sufficient statistics; the ridge is relative to the mean feature energy.
+
+    The last ``free`` coordinates (an intercept) are not shrunk.
+    """
+    n = gram.shape[0]
+    d = n - free
+    scale = float(torch.trace(gram[:d, :d])) / max(d, 1)
+    diag = torch.zeros(n, dtype=gram.dtype, device=gram.device)
+    diag[:d] = ridge * max(scale, 1e-12)
+    if free:
+        diag[d:] = 1e-12 * max(count, 1)  # keeps the solve regular when there are no rows yet
+    return torch.linalg.solve(gram + torch.diag(diag), moment)
 
 
-def fit_skill(features: torch.Tensor, rewards: torch.Tensor, ridge: float = 1e-6) -> SkillFit:
+def fit_skill(features: torch.Tensor, rewards: torch.Tensor, ridge: float = 1e-6, intercept: bool = False) -> SkillFit:
     """Least-squares skill for ``rewards`` (N,) on ``features`` (N, d), in float64 for a stable solve."""
     phi, r = _as64(features, rewards)
+    n = phi.shape[1] + int(intercept)
     empty = SkillFit(
         z=torch.zeros(phi.shape[1], dtype=features.dtype, device=features.device),
         z_hat=torch.zeros(phi.shape[1], dtype=features.dtype, device=features.device),
         r2=0.0,
-        gram=torch.zeros(phi.shape[1], phi.shape[1], dtype=torch.float64, device=phi.device),
-        moment=torch.zeros(phi.shape[1], dtype=torch.float64, device=phi.device),
+        gram=torch.zeros(n, n, dtype=torch.float64, device=phi.device),
+        moment=torch.zeros(n, dtype=torch.float64, device=phi.device),
         count=0,
+        intercept=intercept,
     )
     return refit_skill(empty, features, rewards, ridge)
 
@@ -59,18 +76,21 @@ def fit_skill(features: torch.Tensor, rewards: torch.Tensor, ridge: float = 1e-6
 def refit_skill(fit: SkillFit, extra_features: torch.Tensor, extra_rewards: torch.Tensor, ridge: float) -> SkillFit:
     """Add rows (e.g. online transitions since the last fit) and re-solve, reusing the cached Gram matrix."""
     phi, r = _as64(extra_features, extra_rewards)
+    d = phi.shape[1]
+    if fit.intercept:
+        phi = torch.cat([phi, torch.ones(phi.shape[0], 1, dtype=phi.dtype, device=phi.device)], dim=1)
     gram = fit.gram + phi.T @ phi
     moment = fit.moment + phi.T @ r
     count = fit.count + phi.shape[0]
     r_sum = fit.r_sum + float(r.sum())
     r_sq_sum = fit.r_sq_sum + float((r * r).sum())
-    z = solve_skill(gram, moment, count, ridge)
-    sse = r_sq_sum - 2.0 * float(z @ moment) + float(z @ gram @ z)
+    sol = solve_skill(gram, moment, count, ridge, free=int(fit.intercept))
+    sse = r_sq_sum - 2.0 * float(sol @ moment) + float(sol @ gram @ sol)
     sst = r_sq_sum - r_sum**2 / max(count, 1)
     r2 = 1.0 - sse / sst if sst > 1e-12 else 0.0
-    z32 = z.to(extra_features.dtype)
+    z32 = sol[:d].to(extra_features.dtype)
     return SkillFit(z=z32, z_hat=normalize_skill(z32), r2=float(r2), gram=gram, moment=moment, count=int(count),
-                    r_sum=r_sum, r_sq_sum=r_sq_sum)
+                    r_sum=r_sum, r_sq_sum=r_sq_sum, intercept=fit.intercept, bias=float(sol[d]) if fit.intercept else 0.0)
 
 
 def _as64(features: torch.Tensor, rewards: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

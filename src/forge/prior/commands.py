@@ -20,8 +20,14 @@ def register(app: typer.Typer) -> None:
         explore_steps: Optional[int] = typer.Option(None, "--explore-steps", help="RND exploration env steps."),
         train_steps: Optional[int] = typer.Option(None, "--train-steps", help="HILP + SF gradient steps."),
         buffer: str = typer.Option("rnd", "--buffer", help="rnd, expert or rnd+expert."),
-        expert: Optional[str] = typer.Option(None, "--expert", help="Minari dataset id or directory, or a .npz of episodes."),
+        expert: Optional[str] = typer.Option(
+            None, "--expert", help="Minari dataset id or directory, a .npz of episodes, or a FORGE run directory (its fittest policies are recorded)."
+        ),
         expert_episodes: Optional[int] = typer.Option(None, "--expert-episodes", help="How many expert episodes to use (default 100)."),
+        expert_top: int = typer.Option(1, "--expert-top", help="With a run directory as --expert: record its N fittest policies, episodes shared round-robin."),
+        explore_from: Optional[Path] = typer.Option(
+            None, "--explore-from", help="Reuse the RND episodes of this prior instead of exploring again (counted once in the cost)."
+        ),
         seed: Optional[int] = typer.Option(None, "--seed", help="Random seed."),
         device: Optional[str] = typer.Option(None, "--device", help="auto, cpu or cuda[:N]."),
         overrides: Optional[List[str]] = typer.Option(None, "--set", help="Override any PriorConfig field: key=value (repeatable)."),
@@ -33,12 +39,25 @@ def register(app: typer.Typer) -> None:
         def run() -> None:
             given = {k: v for k, v in dict(explore_steps=explore_steps, train_steps=train_steps, seed=seed, device=device).items() if v is not None}
             cfg = PriorConfig.preset(preset).with_strings(list(overrides or [])).replace(**given)
-            prior = pretrain(embodiment, cfg, out_dir, buffer_variant=buffer, expert=expert,
-                             expert_episodes=expert_episodes, progress=not quiet)
+            demos, episodes, provenance = expert, expert_episodes, None
+            if expert and "expert" in buffer:
+                from forge.bootstrap import collect_from_run, is_run_dir
+
+                if is_run_dir(expert):
+                    episodes = expert_episodes if expert_episodes is not None else 5
+                    path, provenance = collect_from_run(expert, out_dir, episodes, top=expert_top,
+                                                        explore_from=explore_from, seed=cfg.seed)
+                    demos = str(path)
+                    out.print(f"recorded {episodes} episode(s) of run {expert}'s fittest "
+                              f"{', '.join(i['id'] for i in provenance['individuals'])} into {path}")
+            prior = pretrain(embodiment, cfg, out_dir, buffer_variant=buffer, expert=demos,
+                             expert_episodes=episodes, progress=not quiet, explore_from=explore_from,
+                             provenance=provenance)
             t = prior.manifest.get("training", {})
             out.print(
                 f"prior for [bold]{embodiment}[/] written to {out_dir}: {len(prior.buffer)} transitions, "
-                f"{prior.buffer.num_episodes} episodes, {t.get('train', {}).get('grad_steps', 0)} gradient steps"
+                f"{prior.buffer.num_episodes} episodes, {t.get('train', {}).get('grad_steps', 0)} gradient steps; "
+                f"{prior.manifest.get('pretraining_env_steps', prior.manifest.get('env_steps', 0)):,} env steps in all"
             )
 
         _guard(run)

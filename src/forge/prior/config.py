@@ -61,6 +61,8 @@ class PriorConfig:
     explore_update_every: int = 1  # gradient steps happen every this many env steps (after seed_steps)
     explore_gamma: float = 0.99
     explore_noise_std: float = 0.2
+    explore_episode_steps: int = 0  # cut exploration episodes after this many steps (0 -> the env's own length)
+    explore_truncate_stuck: int = 1  # 1: cut an exploration episode where the embodiment says it is stuck (an upside-down cheetah); 0: never
     rnd_hidden: int = 256
     rnd_out: int = 128
     rnd_lr: float = 1e-4
@@ -118,8 +120,8 @@ class PriorConfig:
             raise ConfigError(f"geom_p must lie strictly between 0 and 1, got {self.geom_p}")
         if not 0.0 < self.gamma < 1.0:
             raise ConfigError(f"gamma must lie strictly between 0 and 1, got {self.gamma}")
-        if self.explore_steps < 0 or self.train_steps < 0:
-            raise ConfigError("explore_steps and train_steps must be >= 0")
+        if self.explore_steps < 0 or self.train_steps < 0 or self.explore_episode_steps < 0:
+            raise ConfigError("explore_steps, train_steps and explore_episode_steps must be >= 0")
         if self.device not in ("auto", "cpu") and not self.device.startswith("cuda"):
             raise ConfigError(f"device must be auto, cpu or cuda[:N], got {self.device!r}")
 

@@ -13,7 +13,7 @@ import logging
 import os
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 import torch
@@ -35,7 +35,7 @@ EXPERT_DIR = "expert"
 RUN_FILE = "pretrain.json"
 METRICS_FILE = "train_metrics.jsonl"
 EXPLORE_KEYS = ("seed", "explore_steps", "seed_steps", "explore_hidden_dim", "explore_lr", "explore_batch_size",
-                "explore_update_every", "explore_gamma", "explore_noise_std", "rnd_hidden", "rnd_out", "rnd_lr", "obs_clip")
+                "explore_update_every", "explore_gamma", "explore_noise_std", "explore_episode_steps", "explore_truncate_stuck", "rnd_hidden", "rnd_out", "rnd_lr", "obs_clip")
 
 
 def set_threads(config: PriorConfig) -> int:
@@ -150,9 +150,10 @@ def _check_run(out: Path, record: dict[str, Any]) -> None:
     path = out / RUN_FILE
     if path.is_file():
         old = read_json(path)
-        keys = ["embodiment", "buffer_variant", "expert", "expert_episodes"]
+        keys = ["embodiment", "buffer_variant", "expert", "expert_episodes", "explore_from"]
         diff = [k for k in keys if old.get(k) != record.get(k)]
-        diff += [k for k in EXPLORE_KEYS if old.get("config", {}).get(k) != record["config"].get(k)]
+        defaults = PriorConfig().to_dict()  # a key missing from an older record had its default
+        diff += [k for k in EXPLORE_KEYS if old.get("config", {}).get(k, defaults[k]) != record["config"].get(k)]
         if diff and (out / EXPLORE_DIR).exists() or diff and (out / EXPERT_DIR).exists():
             raise ForgeError(
                 f"{out} holds a pretraining with different settings ({', '.join(diff)}); pass a fresh --out or the same settings"
@@ -168,12 +169,20 @@ def pretrain(
     expert: str | None = None,
     expert_episodes: int | None = None,
     progress: bool = True,
+    explore_from: str | Path | None = None,
+    provenance: Mapping[str, Any] | None = None,
 ) -> SkillPrior:
     """Build the prior of ``embodiment`` in ``out_dir`` and return it (loaded from disk if already done).
 
     ``buffer_variant`` is ``rnd`` (exploration only), ``expert`` (demonstrations only) or
     ``rnd+expert``; ``expert`` names the demonstrations: a Minari dataset id, a Minari dataset
     directory, or a ``.npz`` written by :func:`forge.prior.collect_episodes`.
+
+    ``explore_from`` reuses the RND episodes of an existing prior (or pretraining directory) instead
+    of exploring again: a hybrid prior bootstrapped from an RND-only one then shares its exploration,
+    and its cost is counted once. ``provenance`` is stored in the manifest; its
+    ``upstream_env_steps`` (e.g. the FORGE run whose policies supplied the demonstrations) is added
+    to the manifest's ``pretraining_env_steps``, the count every run's cost table starts from.
     """
     from forge.tasks import embodiment_tasks, get_embodiment
 
@@ -194,7 +203,8 @@ def pretrain(
     threads = set_threads(config)
     n_expert = int(expert_episodes if expert_episodes is not None else config.expert_episodes)
     record = {"embodiment": embodiment, "buffer_variant": buffer_variant, "expert": expert,
-              "expert_episodes": n_expert if expert else None, "config": config.to_dict()}
+              "expert_episodes": n_expert if expert else None, "config": config.to_dict(),
+              "explore_from": str(explore_from) if explore_from else None}
     _check_run(out, record)
 
     probe = emb.make_explore_env(0)
@@ -209,7 +219,10 @@ def pretrain(
         if (phase / "buffer.json").is_file():
             rnd_buf = EpisodeBuffer.load(phase)
         else:
-            rnd_buf, _ = explore(embodiment, config, progress=progress, device=device)
+            if explore_from:
+                rnd_buf = exploration_of(explore_from, embodiment)
+            else:
+                rnd_buf, _ = explore(embodiment, config, progress=progress, device=device)
             rnd_buf.save(phase)
         summary["explore"] = rnd_buf.meta.get("explore", {})
         parts.append(rnd_buf)
@@ -246,13 +259,39 @@ def pretrain(
         "expert": expert,
         "env_steps": int(summary.get("explore", {}).get("env_steps", 0)),
         "expert_transitions": int(sum(e.length for e in buffer.episodes() if e.source != "rnd")),
+        "explore_from": str(explore_from) if explore_from else None,
+        "provenance": dict(provenance or {}),
         "training": summary,
         "total_wall_time_s": time.perf_counter() - t_start,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
+    manifest["pretraining_env_steps"] = (manifest["env_steps"] + manifest["expert_transitions"]
+                                         + int((provenance or {}).get("upstream_env_steps", 0)))
     prior = trainer.to_prior(config, manifest)
     prior.save(out)
     return prior
+
+
+def exploration_of(source: str | Path, embodiment: str) -> EpisodeBuffer:
+    """The RND episodes of an existing prior directory (or of a pretraining's ``explore/`` phase)."""
+    src = Path(source)
+    if (src / EXPLORE_DIR / "buffer.json").is_file():
+        buf = EpisodeBuffer.load(src / EXPLORE_DIR, mmap=False)
+        manifest = read_json(src / MANIFEST) if (src / MANIFEST).is_file() else {}
+    elif (src / MANIFEST).is_file():
+        manifest = read_json(src / MANIFEST)
+        buf = EpisodeBuffer.load(src / "buffer", mmap=False)
+    else:
+        raise ForgeError(f"{src} is neither a prior directory nor a pretraining directory; pass one to --explore-from")
+    if manifest.get("embodiment", embodiment) != embodiment:
+        raise ForgeError(f"{src} is a prior of embodiment {manifest['embodiment']!r}, not {embodiment!r}")
+    rnd = [i for i, e in enumerate(buf.episodes()) if e.source == "rnd"]
+    if not rnd:
+        raise ForgeError(f"{src} holds no RND exploration episodes to reuse")
+    out = buf.select_episodes(rnd)
+    explored = buf.meta.get("explore") or manifest.get("training", {}).get("explore") or {}
+    out.meta = {"explore": dict(explored, env_steps=int(explored.get("env_steps", len(out))), reused_from=str(src))}
+    return out
 
 
 def _concat(parts: list[EpisodeBuffer]) -> EpisodeBuffer:

@@ -107,7 +107,7 @@ def buffer_to_npz_bytes(buffer: EpisodeBuffer) -> bytes:
 
 def collect_episodes(
     task: TaskSpec,
-    policy: Callable[[np.ndarray], np.ndarray],
+    policy: Callable[[np.ndarray], np.ndarray] | Sequence[Callable[[np.ndarray], np.ndarray]],
     episodes: int,
     seed: int,
     out: str | Path,
@@ -116,17 +116,21 @@ def collect_episodes(
     """Record ``episodes`` episodes of ``policy`` (observation -> env-space action) in ``task``'s env,
     with every reward input of the task's embodiment, and save them atomically as ``.npz`` at ``out``.
 
-    Reset seeds are ``seed, seed + 1, ...``. The file is what ``forge pretrain --expert FILE.npz`` takes.
+    ``policy`` may be a list of policies: episode ``i`` is then played by policy ``i mod len``. Reset
+    seeds are ``seed, seed + 1, ...``. The file is what ``forge pretrain --expert FILE.npz`` takes.
     """
     if episodes < 1:
         raise ForgeError(f"episodes must be at least 1, got {episodes}")
+    policies = list(policy) if isinstance(policy, Sequence) else [policy]
+    if not policies:
+        raise ForgeError("collect_episodes needs at least one policy")
     tasks = [t for t in embodiment_tasks(task.embodiment) if t.name != task.name] + [task]
     reader = FieldReader(tasks)
     env = task.make_env()
     try:
         buf = EpisodeBuffer(task.obs_dim, task.act_dim, reader.shapes)
         for i in range(episodes):
-            ep = record_episode(env, policy, reader, seed + i)
+            ep = record_episode(env, policies[i % len(policies)], reader, seed + i)
             buf.add_episode(ep["observations"], ep["actions"], ep["next_observations"], ep["terminated"],
                             ep["truncated"], ep["fields"], source)
     finally:

@@ -178,7 +178,9 @@ def _explore(emb: Any, reader: FieldReader, config: PriorConfig, total: int, rng
             obs, _ = env.reset(seed=config.seed + episode)
             rows: list[dict[str, np.ndarray]] = []
             o_list, a_list, n_list, term, trunc = [], [], [], [], []
-            done = False
+            done, t = False, 0
+            cap = config.explore_episode_steps or None
+            stuck = emb.explore_stuck if config.explore_truncate_stuck else None
             while not done and step < total:
                 if step < config.seed_steps:
                     unit = rng.uniform(-1.0, 1.0, emb.act_dim).astype(np.float32)
@@ -198,7 +200,9 @@ def _explore(emb: Any, reader: FieldReader, config: PriorConfig, total: int, rng
                 nxt_t[step] = torch.as_tensor(nxt, dtype=torch.float32)
                 nd_t[step] = 0.0 if terminated else 1.0
                 rnd.obs_rms.update(nxt_t[step : step + 1])
-                step += 1
+                step, t = step + 1, t + 1
+                if not terminated and ((cap is not None and t >= cap) or (stuck is not None and stuck(nxt))):
+                    truncated = trunc[-1] = True
                 obs, done = nxt, bool(terminated or truncated)
 
                 if step == config.seed_steps and step < total:

@@ -254,6 +254,11 @@ def adroit_door() -> TaskSpec:
 # ---------------------------------------------------------------- cheetah
 
 
+def cheetah_upside_down(obs: np.ndarray) -> bool:
+    """The torso is pitched past 90 degrees: a HalfCheetah on its back rarely rights itself."""
+    return bool(np.cos(obs[1]) < 0.0)
+
+
 def make_cheetah_env(render_mode: str | None = None, **kwargs: Any) -> gym.Env:
     return _make("HalfCheetah-v5", render_mode=render_mode, **kwargs)
 
@@ -292,5 +297,5 @@ BUILTIN_TASKS = {
 BUILTIN_EMBODIMENTS = {
     "humanoid": Embodiment("humanoid", 376, 17, make_humanoid_explore_env, HUMANOID_LAYOUT),
     "adroit": Embodiment("adroit", 39, 28, lambda i: make_adroit_door_env(), ADROIT_LAYOUT),
-    "cheetah": Embodiment("cheetah", 17, 6, lambda i: make_cheetah_env(), CHEETAH_LAYOUT),
+    "cheetah": Embodiment("cheetah", 17, 6, lambda i: make_cheetah_env(), CHEETAH_LAYOUT, explore_stuck=cheetah_upside_down),
 }

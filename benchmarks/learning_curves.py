@@ -1,0 +1,272 @@
+"""Learning curves of the three starts on cheetah-run: the prior's pi0/psi0, fresh networks on the
+prior's phi, and SB3 SAC from scratch.
+
+Each cell (reward x start x seed) trains once to the last checkpoint and is scored at every
+checkpoint with the task's deterministic evaluation (mean forward velocity, m/s). Evaluation time is
+not counted in the wall-clock column; the FORGE starts' time includes relabeling and the skill fit.
+Results are appended to a JSON-lines file one finished cell at a time, so an interrupted study
+resumes where it stopped (finished cells are skipped, a half-done cell is redone).
+
+Usage (what benchmarks/RESULTS.md records):
+
+    python benchmarks/learning_curves.py --out curves.jsonl                       # shipped prior, the full grid
+    python benchmarks/learning_curves.py --prior DIR --starts prior --checkpoints 5000 --out curves.jsonl
+    python benchmarks/learning_curves.py --summary curves.jsonl                   # print the tables only
+
+``--workers 2`` runs two cells at once, each on one torch thread (2-core machines: never more
+workers than cores, see RESULTS.md on oversubscribed threads). ``--set key=value`` overrides an
+AdaptConfig field of the ``cpu`` preset for the FORGE starts (recorded with the cell).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import queue as queue_module
+import statistics
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+STARTS = ("prior", "fresh", "sac")
+REWARDS = ("forward_velocity", "target_speed")
+TASK = "cheetah-run"
+
+
+@dataclass(frozen=True)
+class Cell:
+    reward: str
+    start: str
+    seed: int
+    prior: str
+    checkpoints: tuple[int, ...]
+    eval_episodes: int
+    overrides: tuple[tuple[str, Any], ...] = ()
+
+    def key(self) -> str:
+        return json.dumps(
+            {k: v for k, v in asdict(self).items()} | {"checkpoints": list(self.checkpoints), "overrides": [list(o) for o in self.overrides]},
+            sort_keys=True,
+        )
+
+
+@dataclass
+class Mark:
+    env_steps: int
+    fitness: float
+    mean_length: float
+    train_wall_s: float
+
+
+@dataclass
+class CellResult:
+    cell: Cell
+    marks: list[Mark] = field(default_factory=list)
+    skill_r2: float | None = None
+    start_used: str | None = None
+
+    def to_json(self) -> str:
+        d = {"key": self.cell.key(), "cell": asdict(self.cell), "marks": [asdict(m) for m in self.marks],
+             "skill_r2": self.skill_r2, "start_used": self.start_used}
+        return json.dumps(d)
+
+
+def parse_overrides(items: list[str]) -> tuple[tuple[str, Any], ...]:
+    out = []
+    for item in items:
+        if "=" not in item:
+            raise SystemExit(f"--set expects key=value, got {item!r}")
+        key, raw = (s.strip() for s in item.split("=", 1))
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        out.append((key, value))
+    return tuple(out)
+
+
+def run_cell(cell: Cell, progress_queue: Any = None) -> str:
+    """Train one cell and return its result as a JSON line (runs in a worker process)."""
+    import torch
+
+    from forge.adapt import AdaptConfig
+    from forge.adapt.finetune import SFFineTuner
+    from forge.adapt.reward_env import CandidateReward
+    from forge.adapt.sac import sac_policy, train_sac
+    from forge.prior import SkillPrior
+    from forge.rewards import RewardProgram
+    from forge.tasks import evaluate, get_task
+
+    torch.set_num_threads(1)
+    task = get_task(TASK)
+    source = (task.starter_dir / f"{cell.reward}.py").read_text()
+    reward = CandidateReward(task, RewardProgram.from_source(source, task))
+    marks = sorted(set(cell.checkpoints))
+    budget = marks[-1]
+    result = CellResult(cell)
+    clock = {"t0": time.perf_counter(), "eval": 0.0, "steps": 0, "reported": 0}
+    holder: dict[str, Any] = {}
+
+    def score(steps: int) -> None:
+        t = time.perf_counter()
+        ev = evaluate(task, holder["policy"](), cell.eval_episodes, seed=10_000)
+        done = time.perf_counter()
+        result.marks.append(Mark(steps, ev.fitness, ev.mean_length, t - clock["t0"] - clock["eval"]))
+        clock["eval"] += done - t
+
+    def on_step(n: int) -> None:
+        clock["steps"] += n
+        if clock["steps"] in marks:
+            score(clock["steps"])
+        if progress_queue is not None and clock["steps"] - clock["reported"] >= 250:
+            progress_queue.put(clock["steps"] - clock["reported"])
+            clock["reported"] = clock["steps"]
+
+    if cell.start == "sac":
+        config = AdaptConfig.preset("cpu")
+        holder["policy"] = lambda: sac_policy(holder["model"])
+        train_sac(task, reward, None, budget, config, cell.seed, "cpu", on_step, on_model=lambda m: holder.__setitem__("model", m))
+    else:
+        config = AdaptConfig.preset("cpu", **dict(cell.overrides), initial_policy=cell.start)
+        prior = SkillPrior.load(cell.prior)
+        tuner = SFFineTuner(prior, task, reward, config, seed=cell.seed)
+        result.skill_r2, result.start_used = float(tuner.fit.r2), tuner.start
+        holder["policy"] = tuner.policy
+        if 0 in marks:
+            score(0)
+        tuner.train(budget, on_step)
+    if progress_queue is not None and clock["steps"] > clock["reported"]:
+        progress_queue.put(clock["steps"] - clock["reported"])
+    return result.to_json()
+
+
+def read_results(path: Path) -> list[dict[str, Any]]:
+    """Every complete line of the results file (a line cut short by a kill is ignored)."""
+    if not path.is_file():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return rows
+
+
+def append_line(path: Path, line: str) -> None:
+    with open(path, "a") as f:
+        f.write(line + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _fmt(values: list[float]) -> str:
+    if not values:
+        return "-"
+    if len(values) == 1:
+        return f"{values[0]:.2f}"
+    return f"{statistics.mean(values):.2f} ± {statistics.stdev(values):.2f}"
+
+
+def summarise(rows: list[dict[str, Any]], threshold: float) -> str:
+    """Mean ± std per reward, start and checkpoint; wall-clock to first reach ``threshold`` m/s."""
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    for row in rows:
+        c = row["cell"]
+        label = c["start"] + ("" if not c["overrides"] or c["start"] == "sac" else " " + ",".join(f"{k}={v}" for k, v in c["overrides"]))
+        prior = "" if c["start"] == "sac" else Path(c["prior"]).name
+        groups.setdefault((c["reward"], label, prior), []).append(row)
+    steps = sorted({m["env_steps"] for row in rows for m in row["marks"]})
+    out = [f"| reward | start | prior | seeds | " + " | ".join(f"{s / 1000:g}K" for s in steps) + f" | to {threshold:g} m/s (train s) |",
+           "|---" * (5 + len(steps)) + "|"]
+    for (reward, label, prior), members in sorted(groups.items()):
+        cells = []
+        for s in steps:
+            vals = [m["fitness"] for row in members for m in row["marks"] if m["env_steps"] == s]
+            cells.append(_fmt(vals))
+        times = []
+        for row in members:
+            hit = [m["train_wall_s"] for m in sorted(row["marks"], key=lambda m: m["env_steps"]) if m["fitness"] >= threshold]
+            times.append(hit[0] if hit else math.inf)
+        reached = [t for t in times if math.isfinite(t)]
+        when = f"{len(reached)}/{len(times)} seeds" + (f", median {statistics.median(times):.0f}" if len(reached) * 2 > len(times) else "")
+        seeds = ",".join(str(row["cell"]["seed"]) for row in sorted(members, key=lambda r: r["cell"]["seed"]))
+        out.append(f"| {reward} | {label} | {prior} | {seeds} | " + " | ".join(cells) + f" | {when} |")
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--prior", default=None, help="prior directory (default: the shipped quickstart prior)")
+    parser.add_argument("--starts", nargs="+", choices=STARTS, default=list(STARTS))
+    parser.add_argument("--rewards", nargs="+", default=list(REWARDS), help="cheetah-run starter names")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--checkpoints", nargs="+", type=int, default=[2500, 5000, 10_000, 20_000])
+    parser.add_argument("--eval-episodes", type=int, default=2)
+    parser.add_argument("--threshold", type=float, default=1.5, help="m/s for the time-to-reach column")
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--out", default="learning_curves.jsonl", help="results file (JSON lines; resumed)")
+    parser.add_argument("--summary", default=None, metavar="FILE", help="only print the tables of FILE")
+    args = parser.parse_args(argv)
+
+    if args.summary:
+        print(summarise(read_results(Path(args.summary)), args.threshold))
+        return
+    from forge.quickstart import packaged_prior
+
+    prior = str(Path(args.prior).resolve()) if args.prior else str(packaged_prior())
+    overrides = parse_overrides(args.overrides)
+    marks = tuple(sorted(set(args.checkpoints)))
+    cells = []
+    for reward in args.rewards:
+        for start in args.starts:
+            for seed in args.seeds:
+                fine = start != "sac"
+                cells.append(Cell(reward, start, seed, prior if fine else "", ((0,) + marks) if fine else marks,
+                                  args.eval_episodes, overrides if fine else ()))
+    out = Path(args.out)
+    done = {row["key"] for row in read_results(out)}
+    todo = [c for c in cells if c.key() not in done]
+    print(f"{len(cells) - len(todo)} of {len(cells)} cells already in {out}; running {len(todo)}", file=sys.stderr)
+    if todo:
+        _run(todo, out, args.workers)
+    keys = {c.key() for c in cells}
+    print(summarise([r for r in read_results(out) if r["key"] in keys], args.threshold))
+
+
+def _run(todo: list[Cell], out: Path, workers: int) -> None:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    total = sum(max(c.checkpoints) for c in todo)
+    ctx = get_context("spawn")
+    progress_queue = ctx.Manager().Queue()
+    with Progress(TextColumn("[bold]cells {task.fields[cells]}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("env steps"), TimeRemainingColumn()) as bar, \
+            ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx) as pool:
+        task = bar.add_task("steps", total=total, cells=f"0/{len(todo)}")
+        futures = {pool.submit(run_cell, c, progress_queue): c for c in todo}
+        finished = 0
+        pending = set(futures)
+        while pending:
+            try:
+                bar.advance(task, progress_queue.get(timeout=0.5))
+            except queue_module.Empty:
+                pass
+            for f in [f for f in pending if f.done()]:
+                pending.discard(f)
+                append_line(out, f.result())
+                finished += 1
+                bar.update(task, cells=f"{finished}/{len(todo)}")
+        while not progress_queue.empty():
+            bar.advance(task, progress_queue.get())
+
+
+if __name__ == "__main__":
+    main()
