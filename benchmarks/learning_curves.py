@@ -176,6 +176,8 @@ def _fmt(values: list[float]) -> str:
 
 def summarise(rows: list[dict[str, Any]], threshold: float) -> str:
     """Mean ± std per reward, start and checkpoint; wall-clock to first reach ``threshold`` m/s."""
+    if not rows:
+        return "no finished cells yet"
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for row in rows:
         c = row["cell"]

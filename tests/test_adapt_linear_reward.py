@@ -50,7 +50,7 @@ def test_fine_tuning_from_pi0_raises_the_return_of_a_linear_reward(prior):
     torch.set_num_threads(1)
     task = get_task("cheetah-run")
     reward, _ = LinearFeatureReward.shadow_of(prior, np.asarray(prior.buffer.next_observations)[:, 8])
-    config = AdaptConfig.preset("cpu")  # initial_policy "auto": a reward in the features' span starts from pi0
+    config = AdaptConfig.preset("cpu")  # starts from pi0/psi0
     gains = []
     for seed in (0, 1):
         tuner = SFFineTuner(prior, task, reward, config, seed=seed)
@@ -58,9 +58,10 @@ def test_fine_tuning_from_pi0_raises_the_return_of_a_linear_reward(prior):
         assert tuner.start == "prior"
         torch.testing.assert_close(tuner.fit.z, reward.weights, rtol=1e-3, atol=1e-4)
         zero_shot = mean_linear_reward(task, tuner.policy(), reward)
-        tuner.train(2000)
+        tuner.train(3000)
         gains.append(mean_linear_reward(task, tuner.policy(), reward) - zero_shot)
-    # measured here: pi0 scores 0.43; after 2000 steps 0.8-1.9 depending on seed and float rounding
+    # measured on the shipped v2 prior: pi0 scores -0.36; the first 2000 steps move the return by
+    # -0.4 ... +0.1 depending on seed and float rounding, after 3000 steps it has risen by ~1
     assert min(gains) > 0.25 and max(gains) > 0.5, gains
 
 

@@ -76,6 +76,19 @@ def test_exploration_episodes_end_where_the_embodiment_is_stuck(monkeypatch):
     assert off.num_episodes == 2  # 1000 + 500 steps: the env's own episode length
 
 
+def test_default_exploration_restarts_an_upside_down_cheetah():
+    from forge.prior import PriorConfig, explore
+
+    cfg = PriorConfig.preset("cpu", explore_steps=2000, seed_steps=2000, explore_hidden_dim=32, threads=1)
+    assert cfg.explore_truncate_stuck == 1
+    buf, _ = explore("cheetah", cfg, progress=False)
+    pitch = np.asarray(buf.next_observations)[:, 1]
+    assert buf.num_episodes > 2  # random actions alone flip the cheetah within a few hundred steps
+    for ep in buf.episodes():
+        assert (np.cos(pitch[ep.start : ep.stop - 1]) >= 0).all()
+        assert np.cos(pitch[ep.stop - 1]) < 0 or ep.length == 1000 or ep.stop == len(buf)
+
+
 def test_hybrid_prior_from_a_run_reuses_the_exploration_and_counts_every_step(rnd_prior, run_dir, tmp_path):
     out = tmp_path / "hybrid"
     args = ("pretrain", "--embodiment", "cheetah", "--buffer", "rnd+expert", "--expert", str(run_dir),
@@ -116,6 +129,8 @@ def test_bootstrap_errors_are_one_clear_sentence(rnd_prior, tmp_path):
     res = invoke("pretrain", "--embodiment", "cheetah", "--buffer", "rnd+expert", "--expert", str(empty),
                  "--explore-from", str(rnd_prior), "--out", str(tmp_path / "x"), *SMALL)
     assert res.exit_code == 2 and "no successful individual" in " ".join(res.output.split())
+    res = invoke("pretrain", "--embodiment", "cheetah", "--expert", str(empty), "--out", str(tmp_path / "z"), *SMALL)
+    assert res.exit_code == 2 and "--expert is only read with --buffer rnd+expert" in " ".join(res.output.split())
     res = invoke("pretrain", "--embodiment", "cheetah", "--explore-from", str(tmp_path / "nowhere"),
                  "--out", str(tmp_path / "y"), *SMALL)
     assert res.exit_code == 2 and "neither a prior directory nor a pretraining directory" in " ".join(res.output.split())

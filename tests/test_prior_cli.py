@@ -13,7 +13,7 @@ from forge.cli import build_app
 from forge.prior import SkillPrior
 
 runner = CliRunner()
-SMALL = ["--set", "threads=1", "--set", "cov_samples=2000", "--quiet"]
+SMALL = ["--set", "threads=1", "--set", "cov_samples=2000", "--set", "explore_truncate_stuck=0", "--quiet"]  # exact episode counts
 
 
 def invoke(*args: str):

@@ -40,7 +40,11 @@ def register(app: typer.Typer) -> None:
             given = {k: v for k, v in dict(explore_steps=explore_steps, train_steps=train_steps, seed=seed, device=device).items() if v is not None}
             cfg = PriorConfig.preset(preset).with_strings(list(overrides or [])).replace(**given)
             demos, episodes, provenance = expert, expert_episodes, None
-            if expert and "expert" in buffer:
+            if expert and "expert" not in buffer:
+                from forge.errors import ForgeError
+
+                raise ForgeError(f"--expert is only read with --buffer rnd+expert or --buffer expert (got --buffer {buffer})")
+            if expert:
                 from forge.bootstrap import collect_from_run, is_run_dir
 
                 if is_run_dir(expert):

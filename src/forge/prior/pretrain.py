@@ -35,7 +35,10 @@ EXPERT_DIR = "expert"
 RUN_FILE = "pretrain.json"
 METRICS_FILE = "train_metrics.jsonl"
 EXPLORE_KEYS = ("seed", "explore_steps", "seed_steps", "explore_hidden_dim", "explore_lr", "explore_batch_size",
-                "explore_update_every", "explore_gamma", "explore_noise_std", "explore_episode_steps", "explore_truncate_stuck", "rnd_hidden", "rnd_out", "rnd_lr", "obs_clip")
+                "explore_update_every", "explore_gamma", "explore_noise_std", "explore_episode_steps",
+                "explore_truncate_stuck", "rnd_hidden", "rnd_out", "rnd_lr", "obs_clip")
+BEFORE_KEYS_EXISTED = {"explore_episode_steps": 0, "explore_truncate_stuck": 0}
+"""How exploration ran before these settings were recorded (a pretraining directory written then)."""
 
 
 def set_threads(config: PriorConfig) -> int:
@@ -152,8 +155,8 @@ def _check_run(out: Path, record: dict[str, Any]) -> None:
         old = read_json(path)
         keys = ["embodiment", "buffer_variant", "expert", "expert_episodes", "explore_from"]
         diff = [k for k in keys if old.get(k) != record.get(k)]
-        defaults = PriorConfig().to_dict()  # a key missing from an older record had its default
-        diff += [k for k in EXPLORE_KEYS if old.get("config", {}).get(k, defaults[k]) != record["config"].get(k)]
+        recorded = dict(BEFORE_KEYS_EXISTED, **old.get("config", {}))
+        diff += [k for k in EXPLORE_KEYS if recorded.get(k) != record["config"].get(k)]
         if diff and (out / EXPLORE_DIR).exists() or diff and (out / EXPERT_DIR).exists():
             raise ForgeError(
                 f"{out} holds a pretraining with different settings ({', '.join(diff)}); pass a fresh --out or the same settings"

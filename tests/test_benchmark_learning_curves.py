@@ -1,0 +1,53 @@
+"""benchmarks/learning_curves.py: resume bookkeeping and the summary table, on hand-made results."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "learning_curves.py"
+
+
+@pytest.fixture(scope="module")
+def lc():
+    spec = importlib.util.spec_from_file_location("learning_curves", PATH)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up by name
+    spec.loader.exec_module(module)
+    return module
+
+
+def row(lc, start, seed, fits, walls, reward="forward_velocity"):
+    cell = lc.Cell(reward, start, seed, "" if start == "sac" else "/p/prior-a", (2500, 5000), 2)
+    res = lc.CellResult(cell, [lc.Mark(s, f, 1000.0, w) for s, f, w in zip((2500, 5000), fits, walls)])
+    return json.loads(res.to_json())
+
+
+def test_summary_gives_mean_std_and_time_to_threshold(lc):
+    rows = [row(lc, "prior", 0, (1.0, 2.0), (20, 40)), row(lc, "prior", 1, (2.0, 3.0), (22, 44)),
+            row(lc, "sac", 0, (0.0, 0.5), (30, 60)), row(lc, "sac", 1, (0.0, 1.6), (31, 62))]
+    table = lc.summarise(rows, threshold=1.5).splitlines()
+    prior = next(line for line in table if line.startswith("| forward_velocity | prior |"))
+    sac = next(line for line in table if line.startswith("| forward_velocity | sac |"))
+    assert "| 1.50 ± 0.71 | 2.50 ± 0.71 |" in prior and "2/2 seeds, median 31" in prior  # 40 and 22 s
+    assert "| 0.00 ± 0.00 | 1.05 ± 0.78 |" in sac and sac.endswith("| 1/2 seeds |")  # no median when most never reach it
+
+
+def test_results_file_resumes_by_cell_and_ignores_a_cut_line(lc, tmp_path):
+    out = tmp_path / "curves.jsonl"
+    first = row(lc, "prior", 0, (1.0, 2.0), (20, 40))
+    lc.append_line(out, json.dumps(first))
+    with open(out, "a") as f:
+        f.write('{"key": "half a line')  # a kill in the middle of a write
+    rows = lc.read_results(out)
+    assert [r["key"] for r in rows] == [first["key"]]
+    same = lc.Cell("forward_velocity", "prior", 0, "/p/prior-a", (2500, 5000), 2)
+    other = lc.Cell("forward_velocity", "prior", 1, "/p/prior-a", (2500, 5000), 2)
+    done = {r["key"] for r in rows}
+    assert same.key() in done and other.key() not in done
+    assert lc.parse_overrides(["skill_intercept=true", "lr=0.001", "name=x"]) == (
+        ("skill_intercept", True), ("lr", 0.001), ("name", "x"))
