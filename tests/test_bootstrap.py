@@ -74,6 +74,12 @@ def test_exploration_episodes_end_where_the_embodiment_is_stuck(monkeypatch):
         assert buf.truncated[ep.stop - 1] and (nxt[ep.stop - 1, 8] > 0.3 or ep.stop == len(buf))
     off, _ = explore("cheetah", cfg.replace(explore_truncate_stuck=0), progress=False)
     assert off.num_episodes == 2  # 1000 + 500 steps: the env's own episode length
+    from forge.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="explore_truncate_stuck must be 0 or 1"):
+        cfg.replace(explore_truncate_stuck=2)
+    with pytest.raises(ConfigError, match="explore_episode_steps must be >= 0"):
+        cfg.replace(explore_episode_steps=-1)
 
 
 def test_default_exploration_restarts_an_upside_down_cheetah():

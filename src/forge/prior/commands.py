@@ -23,7 +23,7 @@ def register(app: typer.Typer) -> None:
         expert: Optional[str] = typer.Option(
             None, "--expert", help="Minari dataset id or directory, a .npz of episodes, or a FORGE run directory (its fittest policies are recorded)."
         ),
-        expert_episodes: Optional[int] = typer.Option(None, "--expert-episodes", help="How many expert episodes to use (default 100)."),
+        expert_episodes: Optional[int] = typer.Option(None, "--expert-episodes", help="How many expert episodes to use (default 100; 5 with a run directory)."),
         expert_top: int = typer.Option(1, "--expert-top", help="With a run directory as --expert: record its N fittest policies, episodes shared round-robin."),
         explore_from: Optional[Path] = typer.Option(
             None, "--explore-from", help="Reuse the RND episodes of this prior instead of exploring again (counted once in the cost)."

@@ -122,6 +122,8 @@ class PriorConfig:
             raise ConfigError(f"gamma must lie strictly between 0 and 1, got {self.gamma}")
         if self.explore_steps < 0 or self.train_steps < 0 or self.explore_episode_steps < 0:
             raise ConfigError("explore_steps, train_steps and explore_episode_steps must be >= 0")
+        if self.explore_truncate_stuck not in (0, 1):
+            raise ConfigError(f"explore_truncate_stuck must be 0 or 1, got {self.explore_truncate_stuck}")
         if self.device not in ("auto", "cpu") and not self.device.startswith("cuda"):
             raise ConfigError(f"device must be auto, cpu or cuda[:N], got {self.device!r}")
 
