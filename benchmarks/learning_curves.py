@@ -50,10 +50,7 @@ class Cell:
     overrides: tuple[tuple[str, Any], ...] = ()
 
     def key(self) -> str:
-        return json.dumps(
-            {k: v for k, v in asdict(self).items()} | {"checkpoints": list(self.checkpoints), "overrides": [list(o) for o in self.overrides]},
-            sort_keys=True,
-        )
+        return json.dumps(asdict(self), sort_keys=True)  # tuples are written as JSON lists
 
 
 @dataclass

@@ -25,19 +25,6 @@ def is_run_dir(path: str | Path) -> bool:
     return (Path(path) / "state.json").is_file()
 
 
-def ranked_individuals(run_dir: str | Path) -> list[tuple[str, float]]:
-    """Successful individuals of a run, fittest first (ties: earlier first)."""
-    from forge.evolution.store import RunStore
-
-    store = RunStore(run_dir)
-    rows = []
-    for ident in store.finished_ids():
-        r = store.read_result(ident)
-        if r.get("error") is None and (store.ind(ident) / "checkpoint").is_dir():
-            rows.append((ident, float(r["fitness"])))
-    return sorted(rows, key=lambda x: -x[1])
-
-
 def collect_from_run(
     run_dir: str | Path,
     out_dir: str | Path,
@@ -69,7 +56,7 @@ def collect_from_run(
         raise ForgeError("--expert-episodes and --expert-top must be at least 1")
     store = RunStore(run_dir)
     config = store.read_config()
-    ranked = ranked_individuals(run_dir)
+    ranked = [(i, f) for i, f in store.ranked() if (store.ind(i) / "checkpoint").is_dir()]
     if not ranked:
         raise ForgeError(f"run {run_dir} has no successful individual with a checkpoint; let it finish a generation first")
     chosen = ranked[:top]

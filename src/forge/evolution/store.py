@@ -206,14 +206,19 @@ class RunStore:
             "failed_candidates": failed,
         }
 
-    def best(self) -> tuple[str, float] | None:
-        """π*: the successful individual with the highest fitness (the earliest on a tie)."""
-        best: tuple[str, float] | None = None
+    def ranked(self) -> list[tuple[str, float]]:
+        """Successful individuals, fittest first (the earlier on a tie: the sort is stable)."""
+        rows = []
         for ident in self.finished_ids():
             r = self.read_result(ident)
-            if r.get("error") is None and (best is None or r["fitness"] > best[1]):
-                best = (ident, float(r["fitness"]))
-        return best
+            if r.get("error") is None:
+                rows.append((ident, float(r["fitness"])))
+        return sorted(rows, key=lambda row: -row[1])
+
+    def best(self) -> tuple[str, float] | None:
+        """π*: the successful individual with the highest fitness (the earliest on a tie)."""
+        ranked = self.ranked()
+        return ranked[0] if ranked else None
 
     def policy_chain(self, ident: str) -> list[str]:
         """The individuals whose training produced ``ident``'s policy, oldest first (init_from links)."""

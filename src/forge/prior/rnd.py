@@ -169,6 +169,8 @@ def _explore(emb: Any, reader: FieldReader, config: PriorConfig, total: int, rng
     agent = TD3Explorer(emb.obs_dim, emb.act_dim, config).to(device)
     bar = _Bar(total, "explore", progress)
     envs = ExploreEnvs(emb.make_explore_env)
+    cap = config.explore_episode_steps or None
+    stuck = emb.explore_stuck if config.explore_truncate_stuck else None
     step, episode, t0 = 0, 0, time.perf_counter()
     recent_reward: list[float] = []
     try:
@@ -179,8 +181,6 @@ def _explore(emb: Any, reader: FieldReader, config: PriorConfig, total: int, rng
             rows: list[dict[str, np.ndarray]] = []
             o_list, a_list, n_list, term, trunc = [], [], [], [], []
             done, t = False, 0
-            cap = config.explore_episode_steps or None
-            stuck = emb.explore_stuck if config.explore_truncate_stuck else None
             while not done and step < total:
                 if step < config.seed_steps:
                     unit = rng.uniform(-1.0, 1.0, emb.act_dim).astype(np.float32)
