@@ -73,6 +73,8 @@ def test_sac_from_scratch_and_inherited(task, tmp_path):
     assert scratch.ok, scratch.error
     assert scratch.checkpoint.kind == "sb3-sac"
     assert scratch.metrics["learning_starts"] == 60
+    last = scratch.metrics["chunks"][-1]  # SB3's losses reach the metrics (and so TensorBoard)
+    assert last["env_steps"] == 300 and {"actor_loss", "critic_loss", "ent_coef"} <= set(last)
     inherited = train_candidate(task, FORWARD, scratch.checkpoint, 200, _cfg(), learner="sb3-sac", seed=0)
     assert inherited.ok, inherited.error
     assert inherited.metrics["learning_starts"] == 0

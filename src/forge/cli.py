@@ -101,6 +101,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "forge.prior.commands",
     "forge.adapt.commands",
     "forge.evolution.commands",
+    "forge.experiment.commands",
+    "forge.studies.commands",
     "forge.report.commands",
 )
 """Modules that add commands to ``app``; each defines ``register(app: typer.Typer)``."""

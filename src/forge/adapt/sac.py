@@ -93,8 +93,14 @@ def train_sac(
             self.start = time.perf_counter()
             self.episode_returns: list[float] = []
             self.running = 0.0
+            self.losses: dict[str, float] = {}
 
         def _on_step(self) -> bool:
+            # SB3 records its losses in the logger after each gradient step and clears them when it dumps
+            # a log line, so the latest values are kept here and reported with each chunk
+            for key, value in self.model.logger.name_to_value.items():
+                if key.startswith("train/"):
+                    self.losses[key[6:]] = float(value)
             self.running += float(self.locals["rewards"][0])
             if self.locals["dones"][0]:
                 self.episode_returns.append(self.running)
@@ -105,6 +111,7 @@ def train_sac(
                     "mean_episode_return": float(np.mean(self.episode_returns)) if self.episode_returns else None,
                     "episodes": len(self.episode_returns),
                     "wall_time_s": time.perf_counter() - self.start,
+                    **{k: self.losses[k] for k in ("actor_loss", "critic_loss", "ent_coef") if k in self.losses},
                 })
                 self.episode_returns = []
             if progress is not None:

@@ -138,6 +138,8 @@ def register(app: typer.Typer) -> None:
         run: Path = typer.Argument(..., help="Run directory of a killed or interrupted forge evolve."),
         executor: Optional[str] = typer.Option(None, "--executor", help="Run the rest on serial or ray."),
         ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster address."),
+        generations: Optional[int] = typer.Option(
+            None, "--generations", help="Run to this many generations in all (extends a finished run: post-peak study)."),
     ) -> None:
         """Continue a run without redoing finished individuals or re-asking the designer."""
         from forge.evolution.resume import resume_run
@@ -151,7 +153,7 @@ def register(app: typer.Typer) -> None:
                 over.update(kind="ray", ray_address=ray_address)
             observer = RichObserver(console)
             try:
-                resume_run(run, observer=observer, executor_overrides=over or None)
+                resume_run(run, observer=observer, executor_overrides=over or None, generations=generations)
             finally:
                 observer.stop()
             console.print(f"run directory: {run}   (report: forge report {run})")

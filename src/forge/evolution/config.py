@@ -189,16 +189,22 @@ def parse_overrides(items: list[str] | tuple[str, ...]) -> list[tuple[str, Any]]
     return out
 
 
-def load_config_file(path: str | Path) -> dict[str, Any]:
+def read_yaml_mapping(path: str | Path, what: str = "config file", holds: str = "settings") -> dict[str, Any]:
+    """A YAML file that must hold a mapping; every way it can be wrong is one sentence naming the file."""
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"config file {path} does not exist; pass an existing YAML file to --config")
+        raise ConfigError(f"{what} {path} does not exist; pass an existing YAML file")
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
     except yaml.YAMLError as exc:
-        raise ConfigError(f"config file {path} is not valid YAML ({exc}); fix the syntax") from None
+        raise ConfigError(f"{what} {path} is not valid YAML ({exc}); fix the syntax") from None
     if not isinstance(data, dict):
-        raise ConfigError(f"config file {path} must hold a mapping of settings")
+        raise ConfigError(f"{what} {path} must hold a mapping of {holds}")
+    return data
+
+
+def load_config_file(path: str | Path) -> dict[str, Any]:
+    data = read_yaml_mapping(path)
     tree: dict[str, Any] = {}
     for k, v in data.items():
         if isinstance(v, dict) and k in ("evolution", "executor", "adapt", "llm", "task_options"):

@@ -35,6 +35,7 @@ import numpy as np
 from forge.adapt.candidate import CandidateResult
 from forge.errors import ConfigError, ForgeError, Interrupted
 from forge.evolution import database as dbf
+from forge.evolution import tensorboard_log
 from forge.evolution.config import EvolutionConfig, RunConfig
 from forge.evolution.methods import Method
 from forge.evolution.store import RunStore, individual_id
@@ -278,13 +279,17 @@ def resolve_adapt_config(config: RunConfig) -> Any:
         raise ConfigError(f"invalid adapt settings {sorted(config.adapt)}: {exc}") from None
 
 
-def build_executor(config: RunConfig, trainer: Any = None) -> Any:
+def build_executor(config: RunConfig, trainer: Any = None, *, budget: int | None = None,
+                   uses_prior: bool | None = None) -> Any:
+    """The run's executor; ``budget`` (the longest job, for the timeout) and ``uses_prior`` default to the
+    run's own, and are set by studies that train other budgets or learners over a run."""
     from forge.execution import make_executor
 
     exe = config.executor
+    uses_prior = config.method.uses_prior if uses_prior is None else uses_prior
     return make_executor(
-        exe.kind, trainer=trainer or config.trainer, prior_dir=config.prior if config.method.uses_prior else None,
-        timeout_s=exe.timeout_for(config.evolution.budget), torch_threads=exe.torch_threads, device=exe.device,
+        exe.kind, trainer=trainer or config.trainer, prior_dir=config.prior if uses_prior else None,
+        timeout_s=exe.timeout_for(budget or config.evolution.budget), torch_threads=exe.torch_threads, device=exe.device,
         ray_address=exe.ray_address, cpus_per_candidate=exe.cpus_per_candidate,
         gpus_per_candidate=exe.gpus_per_candidate, fresh_process=exe.fresh_process,
     )
@@ -443,6 +448,7 @@ class Evolution:
                 self.store.write_generations(history)
                 self.store.write_winning_lineage()
                 self._save_state(state)
+                tensorboard_log.write_generation(self.store.root, summary, state["costs"]["candidate_env_steps"])
                 self.observer.generation_end(summary)
             state["status"] = "finished"
             self._save_state(state)
@@ -531,6 +537,8 @@ class Evolution:
         if result.error is not None:
             result = dataclasses.replace(result, fitness=0.0)
         self.store.write_result(ident, result)
+        tensorboard_log.write_candidate(self.store.root, ident, result.metrics,
+                                    None if result.error else result.fitness, result.env_steps)
         state.setdefault("finished", []).append(ident)
         self._save_state(state)
         self.observer.candidate_done(ident, result)

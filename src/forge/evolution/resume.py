@@ -34,14 +34,33 @@ def resume_run(
     observer: LoopObserver | None = None,
     trainer: Any = None,
     executor_overrides: dict[str, Any] | None = None,
+    generations: int | None = None,
 ) -> RunOutcome:
     """Resume ``run_dir``. ``executor_overrides`` may change only where candidates run (e.g. serial -> ray),
-    never what they compute."""
+    never what they compute. ``generations`` continues a run (finished or not) to that many generations
+    in all; because every draw derives from (seed, generation, child), the extended run is the one that
+    would have been run with that number from the start (the post-peak study runs this way)."""
     import dataclasses
 
-    config = load_run_config(run_dir)
     store = RunStore(run_dir)
+    if generations is not None:
+        extend_generations(store, generations)
+    config = load_run_config(run_dir)
     store.read_state()  # a clear error when the run never started
     if executor_overrides:
         config = dataclasses.replace(config, executor=dataclasses.replace(config.executor, **executor_overrides))
     return run_evolution(config, run_dir, designer=designer, executor=executor, observer=observer, trainer=trainer)
+
+
+def extend_generations(store: RunStore, generations: int) -> None:
+    """Raise the stored generation count so this and every later resume runs to ``generations``."""
+    from forge.errors import ConfigError
+
+    state = store.read_state()
+    done = int(state.get("generation", 0))
+    if generations < max(done, 1):
+        raise ConfigError(f"{store.root} has already run {done} generations; --generations must be at least that")
+    config = store.read_config()
+    if int(config["evolution"]["generations"]) != generations:
+        config["evolution"]["generations"] = int(generations)
+        store.write_config(config)

@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from forge.evolution.store import RunStore, parse_id
-from forge.io import atomic_write_bytes, atomic_write_text
-from forge.report.plots import fitness_plot_png
+from forge.io import atomic_write_text
+from forge.report.plots import fitness_figure, write_figure
 
 CSS = """
 body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1100px;color:#222}
@@ -77,8 +77,39 @@ def lineage_tree_html(rows: list[dict[str, Any]], winners: set[str]) -> str:
     return '<ul class="tree">' + "".join(item(r) for r in kids.get(None, [])) + "</ul>"
 
 
+STUDIES = ("replay", "retrain-best")
+
+
+def study_rows(run_root: str | Path) -> list[dict[str, Any]]:
+    """One row per group of each study run on this directory (``forge replay`` / ``forge retrain-best``)."""
+    from forge.io import read_json
+
+    rows = []
+    for study in STUDIES:
+        path = Path(run_root) / "studies" / study / "summary.json"
+        if not path.is_file():
+            continue
+        for group, g in read_json(path).get("groups", {}).items():
+            rows.append({"study": study, "group": group, "scores": g["scores"], "iqm": g["iqm"]})
+    return rows
+
+
+def studies_table(rows: list[dict[str, Any]], first_column: str | None = None) -> str:
+    """The studies' groups as a table; ``first_column`` names an extra leading key (the cell)."""
+    head = f"<th>{first_column}</th>" if first_column else ""
+    parts = [f"<table><tr>{head}<th>study</th><th>group</th><th>runs</th><th>IQM [95 % CI]</th><th>per seed</th></tr>"]
+    for r in rows:
+        lead = f"<td>{escape(str(r[first_column]))}</td>" if first_column else ""
+        iqm = r["iqm"]
+        parts.append(f"<tr>{lead}<td>{r['study']}</td><td>{escape(r['group'])}</td><td>{len(r['scores'])}</td>"
+                     f"<td>{iqm['value']:.3g} [{iqm['low']:.3g}, {iqm['high']:.3g}]</td>"
+                     f"<td>{', '.join(_f(x) for x in r['scores'])}</td></tr>")
+    parts.append("</table>")
+    return "".join(parts)
+
+
 def build_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
-    """Write ``report.html`` and ``fitness.png`` into the run directory (or ``out``); return the HTML path."""
+    """Write ``report.html`` and ``fitness.png``/``.svg`` into the run directory (or ``out``); return the HTML path."""
     store = RunStore(run_dir)
     config = store.read_config()
     state = store.read_state()
@@ -88,15 +119,16 @@ def build_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
     winners = set(win.get("lineage", []))
     evo = config.get("evolution", {})
     title = f"{config.get('task')} · {evo.get('method')} · seed {evo.get('seed')}"
-    png = fitness_plot_png(gens, title)
+    images = fitness_figure(gens, title)
+    png = images["png"]
     html_path = Path(out) if out else store.root / "report.html"
-    atomic_write_bytes(html_path.parent / "fitness.png", png)
+    write_figure(images, html_path.parent / "fitness")  # PNG and SVG beside the page, for papers
     costs = state.get("costs", {})
     tokens = costs.get("llm_tokens", {})
 
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>FORGE · {escape(title)}</title>"
              f"<style>{CSS}</style></head><body><h1>FORGE run: {escape(title)}</h1>"]
-    parts.append("<table>")
+    parts.append("<section id='summary'><table>")
     for k, v in (
         ("status", state.get("status")),
         ("generations done", f"{state.get('generation')} / {evo.get('generations')}"),
@@ -111,9 +143,9 @@ def build_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
         ("failed candidates", costs.get("failed_candidates", 0)),
     ):
         parts.append(f"<tr><th>{escape(k)}</th><td>{escape(str(v))}</td></tr>")
-    parts.append("</table>")
-    parts.append("<h2>Fitness per generation</h2>")
-    parts.append(f"<img alt='fitness per generation' src='data:image/png;base64,{base64.b64encode(png).decode()}'>")
+    parts.append("</table></section>")
+    parts.append("<section id='fitness'><h2>Fitness per generation</h2>")
+    parts.append(f"<img id='fig-fitness' alt='fitness per generation' src='data:image/png;base64,{base64.b64encode(png).decode()}'>")
     if gens:
         parts.append("<table><tr><th>generation</th><th>best</th><th>mean</th><th>best so far</th>"
                      "<th>accepted</th><th>failed</th><th>migration</th></tr>")
@@ -122,8 +154,9 @@ def build_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
                          f"<td>{_f(g.get('best_so_far'))}</td><td>{g.get('accepted')}</td><td>{g.get('failed')}</td>"
                          f"<td>{'yes' if g.get('migration') else '-'}</td></tr>")
         parts.append("</table>")
+    parts.append("</section>")
 
-    parts.append("<h2>Individuals</h2><table><tr><th>id</th><th>gen</th><th>island</th><th>operator</th>"
+    parts.append("<section id='individuals'><h2>Individuals</h2><table><tr><th>id</th><th>gen</th><th>island</th><th>operator</th>"
                  "<th>fitness</th><th>mean episode length</th><th>reward parents</th><th>policy from</th>"
                  "<th>env steps</th><th>error</th></tr>")
     for r in rows:
@@ -135,13 +168,14 @@ def build_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
             f"<td>{_f(r['mean_length'])}</td><td>{escape(', '.join(r['reward_parents']) or '-')}</td>"
             f"<td>{escape(r['init_from'] or 'π0 / scratch')}</td><td>{r['env_steps'] if r['env_steps'] is not None else '-'}</td>"
             f"<td>{escape(err) if r['done'] else 'not finished'}</td></tr>")
-    parts.append("</table>")
+    parts.append("</table></section>")
 
-    parts.append("<h2>Lineage tree</h2><p>Each individual is listed under the one whose policy it inherited; "
+    parts.append("<section id='lineage'><h2>Lineage tree</h2><p>Each individual is listed under the one whose policy it inherited; "
                  "★ marks the winning lineage.</p>")
     parts.append(lineage_tree_html(rows, winners))
+    parts.append("</section>")
 
-    parts.append("<h2>Winning reward sequence</h2>")
+    parts.append("<section id='rewards'><h2>Winning reward sequence</h2>")
     seq = win.get("lineage", [])
     if not seq:
         parts.append("<p>No successful individual yet.</p>")
@@ -156,6 +190,14 @@ def build_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
             parts.append(_diff_html(prev[1], src, prev[0], ident))
             parts.append(f"<details><summary>full source</summary><pre>{escape(src)}</pre></details>")
         prev = (ident, src)
+    parts.append("</section>")
+    studies = study_rows(store.root)
+    if studies:
+        parts.append("<section id='studies'><h2>Studies</h2><p>Final fitness of each group of "
+                     "<code>forge replay</code> / <code>forge retrain-best</code> on this run "
+                     "(RUN/studies/*/summary.json).</p>")
+        parts.append(studies_table(studies))
+        parts.append("</section>")
     parts.append("</body></html>")
     atomic_write_text(html_path, "\n".join(parts))
     return html_path

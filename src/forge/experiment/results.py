@@ -1,0 +1,147 @@
+"""An experiment's numbers, read from its cells' run directories (nothing is kept anywhere else).
+
+``collect`` gives one :class:`CellResult` per cell that has finished at least one generation; the
+report and ``forge experiment status`` are built on it, the statistics on its arrays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from forge.experiment.runner import ExperimentStore
+from forge.experiment.spec import Cell, ExperimentSpec
+
+
+@dataclass(frozen=True)
+class CellResult:
+    cell: Cell
+    status: str
+    best_per_generation: tuple[float | None, ...]
+    """The fittest individual of each generation (the paper's post-peak plots show this one)."""
+    best_so_far: tuple[float | None, ...]
+    """The cumulative best after each generation: what a search has found so far."""
+    env_steps: tuple[int, ...]
+    """Candidate env steps used up to the end of each generation."""
+    costs: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def final(self) -> float | None:
+        return self.best_so_far[-1] if self.best_so_far else None
+
+    @property
+    def pretraining_env_steps(self) -> int:
+        return int(self.costs.get("pretraining_env_steps", 0))
+
+
+def read_cell(store: ExperimentStore, cell: Cell) -> CellResult | None:
+    """The cell's per-generation numbers, or None when it has not finished a generation yet."""
+    from forge.evolution.store import RunStore
+
+    run = RunStore(store.cell_dir(cell))
+    if not run.exists():
+        return None
+    generations = run.read_generations()
+    if not generations:
+        return None
+    state = run.read_state()
+    steps, total = [], 0
+    for g in generations:
+        for child in g.get("children", []):
+            ident = child["id"]
+            if run.has_result(ident):
+                total += int(run.read_result(ident).get("env_steps", 0))
+        steps.append(total)
+    return CellResult(
+        cell=cell,
+        status=str(state.get("status", "running")),
+        best_per_generation=tuple(_num(g.get("best")) for g in generations),
+        best_so_far=tuple(_num(g.get("best_so_far")) for g in generations),
+        env_steps=tuple(steps),
+        costs=dict(state.get("costs") or {}),
+    )
+
+
+def collect(root: str | Path) -> tuple[ExperimentSpec, list[CellResult]]:
+    store = ExperimentStore(root)
+    spec = store.read_spec()
+    results = [r for r in (read_cell(store, c) for c in spec.cells()) if r is not None]
+    return spec, results
+
+
+def group_name(cell: Cell, spec: ExperimentSpec) -> str:
+    """How a (method label, variant) pair is named in tables: the label alone when there is one variant."""
+    return cell.label if len(spec.variants) == 1 else f"{cell.label}/{cell.variant}"
+
+
+def final_scores(spec: ExperimentSpec, results: list[CellResult]) -> dict[str, np.ndarray]:
+    """Each group's final cumulative-best fitness, one entry per seed that has a value."""
+    out: dict[str, list[float]] = {}
+    for r in results:
+        if r.final is not None:
+            out.setdefault(group_name(r.cell, spec), []).append(float(r.final))
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def generation_curves(spec: ExperimentSpec, results: list[CellResult], key: str = "best_so_far") -> dict[str, np.ndarray]:
+    """(seeds, generations) per group over the generations every seed of the group has finished.
+
+    A missing value (a generation where every child failed) carries the previous one forward; before
+    any success it is 0.0, so a method that fails is drawn at the bottom rather than left out.
+    """
+    rows: dict[str, list[list[float]]] = {}
+    for r in results:
+        values = getattr(r, key)
+        rows.setdefault(group_name(r.cell, spec), []).append(_filled(values))
+    out = {}
+    for k, v in rows.items():
+        n = min(len(x) for x in v)
+        out[k] = np.asarray([x[:n] for x in v], dtype=float)
+    return out
+
+
+def step_curves(spec: ExperimentSpec, results: list[CellResult], with_pretraining: bool = True) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
+    """Per group, each seed's (env steps, cumulative best) after each generation; x counts pretraining."""
+    out: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    for r in results:
+        offset = r.pretraining_env_steps if with_pretraining else 0
+        x = np.asarray(r.env_steps, dtype=float) + offset
+        out.setdefault(group_name(r.cell, spec), []).append((x, np.asarray(_filled(r.best_so_far))))
+    return out
+
+
+def cost_rows(spec: ExperimentSpec, results: list[CellResult]) -> list[dict[str, Any]]:
+    """Mean cost per run of each group: env steps (with pretraining), wall time, LLM tokens, failures."""
+    groups: dict[str, list[CellResult]] = {}
+    for r in results:
+        groups.setdefault(group_name(r.cell, spec), []).append(r)
+    rows = []
+    for name, rs in groups.items():
+        c = [r.costs for r in rs]
+        mean = lambda key: float(np.mean([float(x.get(key, 0)) for x in c]))  # noqa: E731
+        rows.append({
+            "group": name,
+            "runs": len(rs),
+            "pretraining_env_steps": mean("pretraining_env_steps"),
+            "candidate_env_steps": mean("candidate_env_steps"),
+            "total_env_steps": mean("total_env_steps"),
+            "wall_time_s": mean("wall_time_s"),
+            "llm_tokens": float(np.mean([float((x.get("llm_tokens") or {}).get("total_tokens", 0)) for x in c])),
+            "failed_candidates": float(np.mean([float(x.get("failed_candidates", 0)) for x in c])),
+        })
+    return rows
+
+
+def _num(x: Any) -> float | None:
+    return None if x is None else float(x)
+
+
+def _filled(values: tuple[float | None, ...]) -> list[float]:
+    out, last = [], 0.0
+    for v in values:
+        last = last if v is None else float(v)
+        out.append(last)
+    return out

@@ -1,0 +1,291 @@
+"""Run an experiment's cells, one after another or as Ray tasks, and resume a killed one cell by cell.
+
+Each cell is an ordinary run directory (``EXP/<label>/<variant>/seed-N``) written by the evolution
+loop, which already resumes a run without redoing finished individuals. So resuming an experiment is
+only: skip the cells whose ``state.json`` says finished, continue the others. A cell that fails (a bad
+prior, an unreachable LLM) is recorded in ``EXP/cells.json`` with its error and the others go on; the
+experiment then ends with an error that lists it, and ``forge experiment resume EXP`` retries it.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+from rich.console import Console
+
+from forge.errors import ConfigError, ForgeError, Interrupted
+from forge.experiment.spec import Cell, ExperimentSpec
+from forge.io import atomic_write_json, atomic_write_text, read_json
+
+SPEC_FILE = "experiment.json"
+CELLS_FILE = "cells.json"
+
+
+class ExperimentIncomplete(ForgeError):
+    """Some cells failed; the rest are finished and kept."""
+
+
+@dataclass(frozen=True)
+class CellState:
+    cell: Cell
+    status: str  # pending | running | interrupted | finished | failed
+    generation: int = 0
+    generations: int = 0
+    best: float | None = None
+    error: str | None = None
+
+
+class ExperimentStore:
+    """The experiment directory: its spec, its cells' run directories and the cell status file."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+
+    def exists(self) -> bool:
+        return (self.root / SPEC_FILE).is_file()
+
+    def write_spec(self, spec: ExperimentSpec) -> None:
+        import yaml
+
+        atomic_write_json(self.root / SPEC_FILE, spec.to_dict())
+        atomic_write_text(self.root / "experiment.yaml", yaml.safe_dump(spec.to_dict(), sort_keys=False))
+
+    def read_spec(self) -> ExperimentSpec:
+        path = self.root / SPEC_FILE
+        if not path.is_file():
+            raise ConfigError(f"{self.root} is not an experiment directory (no {SPEC_FILE}); start one with forge experiment")
+        try:
+            return ExperimentSpec.from_dict(read_json(path))
+        except ValueError as exc:
+            raise ConfigError(f"{path} is not valid JSON ({exc}); it was not written by forge experiment") from None
+
+    def cell_dir(self, cell: Cell) -> Path:
+        return self.root / cell.path
+
+    def errors(self) -> dict[str, str]:
+        path = self.root / CELLS_FILE
+        return dict(read_json(path).get("failed", {})) if path.is_file() else {}
+
+    def write_errors(self, errors: Mapping[str, str]) -> None:
+        atomic_write_json(self.root / CELLS_FILE, {"failed": dict(sorted(errors.items()))})
+
+    def state(self, cell: Cell, generations: int = 0) -> CellState:
+        """What the cell's run directory says, plus a recorded failure if its last attempt failed."""
+        path = self.cell_dir(cell) / "state.json"
+        error = self.errors().get(cell.path)
+        if not path.is_file():
+            return CellState(cell, "failed" if error else "pending", generations=generations, error=error)
+        try:
+            state = read_json(path)
+        except ValueError:
+            return CellState(cell, "failed", generations=generations, error=f"unreadable {path}")
+        best = (state.get("best") or {}).get("fitness")
+        status = state.get("status", "running")
+        if error and status != "finished":
+            status = "failed"
+        return CellState(cell, status, int(state.get("generation", 0)), generations, best, error)
+
+
+# ------------------------------------------------------------------------------------ one cell
+
+
+def run_cell(spec: ExperimentSpec, cell: Cell, root: str | Path, *, observer: Any = None, trainer: Any = None) -> None:
+    """Run or continue one cell's run directory (the loop skips whatever is already finished)."""
+    from forge.evolution.loop import run_evolution
+
+    run_evolution(spec.run_config(cell), ExperimentStore(root).cell_dir(cell), observer=observer, trainer=trainer)
+
+
+def _remote_cell(spec_dict: dict[str, Any], cell: Cell, root: str) -> str | None:
+    """Body of a Ray cell task: None when the cell finished, else the error text."""
+    try:
+        run_cell(ExperimentSpec.from_dict(spec_dict), cell, root)
+        return None
+    except ForgeError as exc:
+        return str(exc)
+    except Exception:  # noqa: BLE001 - a cell's crash is reported, never lost
+        return traceback.format_exc(limit=5)
+
+
+# ------------------------------------------------------------------------------------ the grid
+
+
+class ExperimentObserver:
+    """Hooks of an experiment; the default does nothing."""
+
+    def experiment_start(self, spec: ExperimentSpec, root: Path, todo: list[Cell]) -> None: ...
+    def cell_start(self, cell: Cell, index: int, total: int) -> Any:
+        """Return the loop observer for this cell's run (None: silent)."""
+        return None
+    def cell_end(self, state: CellState) -> None: ...
+    def poll(self, states: list[CellState]) -> None:
+        """Called about once a second while cells run as Ray tasks."""
+    def experiment_end(self, states: list[CellState]) -> None: ...
+
+
+def run_experiment(
+    spec: ExperimentSpec,
+    root: str | Path,
+    *,
+    observer: ExperimentObserver | None = None,
+    trainer: Any = None,
+) -> list[CellState]:
+    """Run every unfinished cell of ``spec`` in ``root`` and return the final state of each cell.
+
+    Starting an experiment in a directory that holds another grid is an error; the same grid (where
+    cells run may differ) continues it.
+    """
+    store = ExperimentStore(root)
+    observer = observer or ExperimentObserver()
+    if store.exists():
+        if not store.read_spec().same_grid(spec):
+            raise ConfigError(
+                f"{store.root} holds another experiment; continue it with `forge experiment resume {store.root}` "
+                "or pick another --out")
+    spec.check()
+    store.write_spec(spec)
+    generations = {c.path: spec.run_config(c).evolution.generations for c in spec.cells()}
+    cells = spec.cells()
+    todo = [c for c in cells if store.state(c).status != "finished"]
+    observer.experiment_start(spec, store.root, todo)
+    errors = {k: v for k, v in store.errors().items() if k in {c.path for c in todo}}
+    if spec.cell_workers > 1 and len(todo) > 1:
+        _run_on_ray(spec, store, todo, errors, observer, generations)
+    else:
+        for n, cell in enumerate(todo):
+            cell_observer = observer.cell_start(cell, n, len(todo))
+            errors.pop(cell.path, None)
+            store.write_errors(errors)
+            try:
+                run_cell(spec, cell, store.root, observer=cell_observer, trainer=trainer)
+            except Interrupted:
+                raise  # Ctrl-C: the cell saved its progress; the whole experiment stops here
+            except ForgeError as exc:
+                errors[cell.path] = str(exc)
+                store.write_errors(errors)
+            finally:
+                if cell_observer is not None and hasattr(cell_observer, "stop"):
+                    cell_observer.stop()
+            observer.cell_end(store.state(cell, generations[cell.path]))
+    states = [store.state(c, generations[c.path]) for c in cells]
+    observer.experiment_end(states)
+    failed = [s for s in states if s.status != "finished"]
+    if failed:
+        lines = "\n".join(f"  {s.cell.path}: {s.error or s.status}" for s in failed)
+        raise ExperimentIncomplete(
+            f"{len(failed)} of {len(states)} cells did not finish:\n{lines}\n"
+            f"the others are kept; retry with: forge experiment resume {store.root}")
+    return states
+
+
+def resume_experiment(
+    root: str | Path,
+    *,
+    cell_workers: int | None = None,
+    ray_address: str | None = None,
+    observer: ExperimentObserver | None = None,
+    trainer: Any = None,
+) -> list[CellState]:
+    """Continue ``root`` from its stored spec; only where cells run (workers, Ray address) may change."""
+    import dataclasses
+
+    spec = ExperimentStore(root).read_spec()
+    where = {k: v for k, v in (("cell_workers", cell_workers), ("ray_address", ray_address)) if v is not None}
+    if where:
+        spec = dataclasses.replace(spec, **where)
+    return run_experiment(spec, root, observer=observer, trainer=trainer)
+
+
+def _run_on_ray(
+    spec: ExperimentSpec, store: ExperimentStore, todo: list[Cell], errors: dict[str, str],
+    observer: ExperimentObserver, generations: Mapping[str, int],
+) -> None:
+    """Cells as Ray tasks, ``spec.cell_workers`` at once; each task runs its cell's whole loop."""
+    from forge.execution.ray_executor import _import_ray
+
+    ray = _import_ray()
+    owns = not ray.is_initialized()
+    if owns:
+        ray.init(address=spec.ray_address, include_dashboard=False, log_to_driver=False)
+    remote = ray.remote(num_cpus=1)(_remote_cell)
+    queue, running = list(todo), {}
+    spec_dict = spec.to_dict()
+    try:
+        while queue or running:
+            while queue and len(running) < spec.cell_workers:
+                cell = queue.pop(0)
+                errors.pop(cell.path, None)
+                running[remote.remote(spec_dict, cell, str(store.root))] = cell
+            store.write_errors(errors)
+            ready, _ = ray.wait(list(running), num_returns=1, timeout=1.0)
+            for ref in ready:
+                cell = running.pop(ref)
+                error = ray.get(ref)
+                if error is not None:
+                    errors[cell.path] = error
+                    store.write_errors(errors)
+                observer.cell_end(store.state(cell, generations[cell.path]))
+            observer.poll([store.state(c, generations[c.path]) for c in running.values()])
+    finally:
+        for ref in running:
+            ray.cancel(ref, force=True)
+        if owns:
+            ray.shutdown()
+
+
+# ------------------------------------------------------------------------------------ the view
+
+
+class RichExperimentObserver(ExperimentObserver):
+    """Cells done / to do, and inside the running cell the run's own live line and generation tables."""
+
+    def __init__(self, console: Console | None = None, quiet_cells: bool = False) -> None:
+        self.console = console or Console(stderr=True)
+        self.quiet_cells = quiet_cells
+        self.t0 = time.monotonic()
+        self.done = 0
+        self.total = 0
+
+    def experiment_start(self, spec: ExperimentSpec, root: Path, todo: list[Cell]) -> None:
+        self.total = len(spec.cells())
+        self.done = self.total - len(todo)
+        self.console.print(
+            f"[bold]experiment[/] {root}: {len(spec.methods)} methods × {len(spec.variants)} variants × "
+            f"{len(spec.seeds)} seeds = {self.total} cells, {len(todo)} to run")
+
+    def cell_start(self, cell: Cell, index: int, total: int) -> Any:
+        self.console.rule(f"cell {self.done + 1}/{self.total}: {cell.path}")
+        if self.quiet_cells:
+            return None
+        from forge.evolution.view import RichObserver
+
+        return RichObserver(self.console)
+
+    def cell_end(self, state: CellState) -> None:
+        self.done += state.status == "finished"
+        best = "-" if state.best is None else f"{state.best:.4g}"
+        colour = "green" if state.status == "finished" else "red"
+        self.console.print(f"[{colour}]{state.status}[/] {state.cell.path}: best {best}"
+                           + (f" ({state.error.splitlines()[0]})" if state.error else "")
+                           + f"   [{self.done}/{self.total} cells, {time.monotonic() - self.t0:.0f} s]")
+
+    def poll(self, states: list[CellState]) -> None:
+        now = time.monotonic()
+        if now - getattr(self, "_last_poll", 0.0) < 30:
+            return
+        self._last_poll = now
+        running = ", ".join(f"{s.cell.path} gen {s.generation}/{s.generations}" for s in states)
+        self.console.print(f"[dim]{self.done}/{self.total} cells done; running: {running}[/]")
+
+
+def cell_states(root: str | Path) -> list[CellState]:
+    """The state of every cell of an experiment directory (for ``forge experiment status``)."""
+    store = ExperimentStore(root)
+    spec = store.read_spec()
+    return [store.state(c, spec.run_config(c).evolution.generations) for c in spec.cells()]
+
+

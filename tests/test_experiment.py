@@ -1,0 +1,195 @@
+"""forge experiment: the grid, its cells as run directories, failures, resume after a kill, Ray cells."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from forge.errors import ConfigError
+from forge.evolution.store import RunStore
+from forge.experiment import ExperimentIncomplete, ExperimentSpec, ExperimentStore, cell_states, run_experiment
+from forge.experiment.results import collect, cost_rows, final_scores, generation_curves
+from forge.experiment.spec import parse_seeds, parse_variants, split_label
+
+TINY = ("designer=synthetic", "trainer=forge.execution.synthetic:train", "generations=2", "population=3",
+        "islands=2", "capacity=3", "budget=50")
+
+
+def spec(**kw) -> ExperimentSpec:
+    base = dict(task="cheetah-run", methods=("forge-island", "r10=revolve-auto"), seeds=(0, 1), settings=TINY)
+    base.update(kw)
+    return ExperimentSpec(**base)
+
+
+# ---------------------------------------------------------------- the grid
+
+
+def test_cells_paths_and_per_label_settings():
+    s = spec(settings=(*TINY, "r10:budget=500"), variants={"default": (), "wide": ("islands=3",)})
+    cells = s.cells()
+    assert [c.path for c in cells][:3] == ["forge-island/default/seed-0", "forge-island/default/seed-1",
+                                          "forge-island/wide/seed-0"]
+    assert len(cells) == 2 * 2 * 2
+    r10 = next(c for c in cells if c.label == "r10" and c.variant == "wide")
+    cfg = s.run_config(r10)
+    assert (cfg.evolution.method, cfg.evolution.budget, cfg.evolution.islands, cfg.evolution.seed) == ("revolve-auto", 500, 3, 0)
+    island = s.run_config(cells[0])
+    assert (island.evolution.method, island.evolution.budget, island.evolution.islands) == ("forge-island", 50, 2)
+
+
+def test_spec_parsing_helpers():
+    assert parse_seeds("0,2-4") == [0, 2, 3, 4]
+    assert parse_seeds(7) == [7]
+    assert split_label("revolve-auto:budget=5") == ("revolve-auto", "budget=5")
+    assert split_label("adapt.lr=1e-3") == (None, "adapt.lr=1e-3")
+    assert split_label("llm.base_url=http://h:1") == (None, "llm.base_url=http://h:1")
+    assert parse_variants(["lo:adapt.lr=1e-4", "lo:budget=9", "hi:adapt.lr=1e-2"]) == {
+        "lo": ("adapt.lr=1e-4", "budget=9"), "hi": ("adapt.lr=1e-2",)}
+
+
+@pytest.mark.parametrize("kw, message", [
+    ({"methods": ("forge-island", "forge-island")}, "labels repeat"),
+    ({"methods": ("nonsense",)}, "unknown method"),
+    ({"seeds": (1, 1)}, "seeds repeat"),
+    ({"settings": ("nolabel:budget=3",)}, "not one of"),
+    ({"variants": {"a/b": ()}}, "names a folder"),
+])
+def test_spec_errors_name_the_fix(kw, message):
+    with pytest.raises(ConfigError, match=message):
+        spec(**kw)
+
+
+def test_a_bad_setting_fails_before_any_cell_runs(tmp_path):
+    with pytest.raises(ConfigError, match="cell forge-island/default/seed-0.*no_such_key"):
+        run_experiment(spec(settings=(*TINY, "no_such_key=1")), tmp_path / "E")
+    assert not any((tmp_path / "E").glob("*/*/seed-*/state.json"))
+
+
+def test_yaml_spec_round_trip(tmp_path):
+    f = tmp_path / "exp.yaml"
+    f.write_text("task: cheetah-run\nmethods: [forge-island, r10=revolve-auto]\nseeds: 0-2\n"
+                 "settings: [budget=50]\nvariants:\n  default: []\n  lr: [adapt.lr=0.001]\n")
+    s = ExperimentSpec.from_yaml(f)
+    assert s.seeds == (0, 1, 2) and s.variants == {"default": (), "lr": ("adapt.lr=0.001",)}
+    assert ExperimentSpec.from_dict(s.to_dict()) == s
+
+
+# ---------------------------------------------------------------- running
+
+
+def test_experiment_runs_every_cell_as_a_run_directory_and_aggregates(tmp_path):
+    root = tmp_path / "E"
+    states = run_experiment(spec(settings=(*TINY, "r10:budget=500")), root)
+    assert [s.status for s in states] == ["finished"] * 4
+    for s in states:
+        run = RunStore(root / s.cell.path)
+        assert run.read_state()["status"] == "finished" and len(run.read_generations()) == 2
+    sp, results = collect(root)
+    scores = final_scores(sp, results)
+    assert set(scores) == {"forge-island", "r10"} and all(len(v) == 2 for v in scores.values())
+    for r in results:  # the score is the run's own best
+        assert r.final == pytest.approx(RunStore(root / r.cell.path).best()[1])
+    curves = generation_curves(sp, results)
+    assert curves["r10"].shape == (2, 2) and (curves["r10"][:, 1] >= curves["r10"][:, 0]).all()
+    costs = {row["group"]: row for row in cost_rows(sp, results)}
+    assert costs["r10"]["candidate_env_steps"] == 2 * 3 * 500  # generations x population x budget
+    assert costs["forge-island"]["candidate_env_steps"] == 2 * 3 * 50
+    # a second start of the same grid redoes nothing; another grid in the same place is refused
+    before = {s.cell.path: (root / s.cell.path / "state.json").stat().st_mtime_ns for s in states}
+    run_experiment(spec(settings=(*TINY, "r10:budget=500")), root)
+    assert before == {s.cell.path: (root / s.cell.path / "state.json").stat().st_mtime_ns for s in states}
+    with pytest.raises(ConfigError, match="another experiment"):
+        run_experiment(spec(seeds=(5,)), root)
+
+
+def test_a_failing_cell_is_recorded_and_the_others_finish(tmp_path):
+    root = tmp_path / "E"
+    # prior-only runs the real learner, which needs the (missing) prior; revolve-auto runs the synthetic one
+    bad = spec(methods=("revolve-auto", "prior-only"), seeds=(0,), prior=str(tmp_path / "missing-prior"),
+               settings=(TINY[0], *TINY[2:], "revolve-auto:trainer=forge.execution.synthetic:train"))
+    with pytest.raises(ExperimentIncomplete, match="prior-only/default/seed-0: prior .* does not exist"):
+        run_experiment(bad, root)
+    by = {s.cell.path: s for s in cell_states(root)}
+    assert by["revolve-auto/default/seed-0"].status == "finished"
+    assert by["prior-only/default/seed-0"].status == "failed"
+    assert "does not exist" in json.loads((root / "cells.json").read_text())["failed"]["prior-only/default/seed-0"]
+
+
+def _forge(*args: str) -> subprocess.Popen:
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    return subprocess.Popen([sys.executable, "-m", "forge.cli", *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def _experiment_args(root: Path) -> list[str]:
+    args = ["experiment", "--task", "cheetah-run", "--methods", "forge-island,prior-only", "--seeds", "0,1",
+            "--designer", "synthetic", "--no-report", "--out", str(root)]
+    for item in TINY[1:]:
+        args += ["--set", item]
+    return [*args, "--set", "adapt.work_per_step=20", "--set", "generations=3"]
+
+
+def _snapshot(root: Path) -> dict:
+    out = {}
+    for s in cell_states(root):
+        run = RunStore(root / s.cell.path)
+        out[s.cell.path] = {i: (round(run.read_result(i)["fitness"], 12), run.reward_source(i)) for i in run.finished_ids()}
+    return out
+
+
+def test_killed_experiment_resumes_to_the_uninterrupted_result(tmp_path):
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    p = _forge(*_experiment_args(full))
+    assert p.wait(timeout=300) == 0, p.stdout.read()
+    p = _forge(*_experiment_args(killed))
+    deadline = time.monotonic() + 240
+    first = killed / "forge-island" / "default" / "seed-0" / "state.json"
+    second_cell = killed / "forge-island" / "default" / "seed-1" / "individuals"
+    while time.monotonic() < deadline and not second_cell.is_dir():  # kill inside the second cell
+        time.sleep(0.05)
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=30)
+    assert json.loads(first.read_text())["status"] == "finished"
+    states = {s.cell.path: s.status for s in cell_states(killed)}
+    assert states["prior-only/default/seed-1"] == "pending"
+    r = _forge("experiment", "resume", str(killed), "--no-report")
+    assert r.wait(timeout=300) == 0, r.stdout.read()
+    assert _snapshot(killed) == _snapshot(full)
+    assert all(s.status == "finished" for s in cell_states(killed))
+
+
+def test_cells_as_ray_tasks_give_the_serial_result(tmp_path):
+    pytest.importorskip("ray")
+    serial = run_experiment(spec(), tmp_path / "serial")
+    on_ray = run_experiment(spec(cell_workers=2), tmp_path / "ray")
+    assert [s.status for s in on_ray] == ["finished"] * 4
+    assert _snapshot(tmp_path / "ray") == _snapshot(tmp_path / "serial")
+    assert [s.best for s in on_ray] == [s.best for s in serial]
+
+
+def test_cli_experiment_status_and_report(tmp_path):
+    from forge.cli import build_app
+
+    root = tmp_path / "E"
+    args = ["experiment", "--task", "cheetah-run", "--methods", "forge-island,prior-only", "--seeds", "0-1",
+            "--designer", "synthetic", "--out", str(root)]
+    for item in TINY[1:]:
+        args += ["--set", item]
+    result = CliRunner().invoke(build_app(), args)
+    assert result.exit_code == 0, result.output
+    assert (root / "report.html").is_file() and (root / "figures" / "generations.svg").is_file()
+    status = CliRunner().invoke(build_app(), ["experiment", "status", str(root)])
+    assert status.exit_code == 0 and "4/4 cells finished" in status.output
+    missing = CliRunner().invoke(build_app(), ["experiment", "status", str(tmp_path / "nothing")])
+    assert missing.exit_code == 2 and "not an experiment directory" in missing.output
+    again = CliRunner().invoke(build_app(), ["report", str(root)])
+    assert again.exit_code == 0 and "report.html" in again.output
+    assert ExperimentStore(root).read_spec().seeds == (0, 1)
