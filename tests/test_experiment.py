@@ -67,6 +67,11 @@ def test_spec_errors_name_the_fix(kw, message):
         spec(**kw)
 
 
+def test_cells_on_ray_refuse_candidates_on_ray_inside(tmp_path):
+    with pytest.raises(ConfigError, match="use one or the other"):
+        run_experiment(spec(cell_workers=2, settings=(*TINY, "executor.kind=ray")), tmp_path / "E")
+
+
 def test_a_bad_setting_fails_before_any_cell_runs(tmp_path):
     with pytest.raises(ConfigError, match="cell forge-island/default/seed-0.*no_such_key"):
         run_experiment(spec(settings=(*TINY, "no_such_key=1")), tmp_path / "E")
@@ -193,3 +198,39 @@ def test_cli_experiment_status_and_report(tmp_path):
     again = CliRunner().invoke(build_app(), ["report", str(root)])
     assert again.exit_code == 0 and "report.html" in again.output
     assert ExperimentStore(root).read_spec().seeds == (0, 1)
+
+
+def test_real_learners_in_an_experiment_and_the_studies_over_its_cell(tmp_path):
+    """The same commands with the real parts: a tiny cheetah prior, the FORGE learner and SB3 SAC."""
+    from forge.cli import build_app
+
+    prior = tmp_path / "prior"
+    tiny = ["--set", "threads=1", "--set", "cov_samples=500", "--set", "batch_size=64", "--quiet"]
+    r = CliRunner().invoke(build_app(), ["pretrain", "--embodiment", "cheetah", "--preset", "cpu", "--explore-steps",
+                                         "600", "--train-steps", "30", "--out", str(prior), *tiny])
+    assert r.exit_code == 0, r.output
+    root = tmp_path / "E"
+    args = ["experiment", "--task", "cheetah-run", "--prior", str(prior), "--methods", "forge-island,revolve-auto",
+            "--seeds", "0", "--generations", "2", "--population", "2", "--budget", "120", "--out", str(root)]
+    for item in ("islands=1", "adapt.eval_episodes=1", "adapt.relabel_size=500", "adapt.batch_size=64",
+                 "adapt.sac_hidden=32", "adapt.sac_batch_size=32", "adapt.torch_threads=1"):
+        args += ["--set", item]
+    r = CliRunner().invoke(build_app(), args)
+    assert r.exit_code == 0, r.output
+    costs = {row["group"]: row for row in cost_rows(*collect(root))}
+    assert costs["forge-island"]["pretraining_env_steps"] == 600 and costs["revolve-auto"]["pretraining_env_steps"] == 0
+    assert costs["forge-island"]["candidate_env_steps"] == 4 * 120
+    cell = root / "forge-island" / "default" / "seed-0"
+    r = CliRunner().invoke(build_app(), ["replay", str(cell), "--mode", "forward,skip", "--seeds", "0"])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(build_app(), ["retrain-best", str(cell), "--budgets", "100", "--init", "prior", "--seeds", "0"])
+    assert r.exit_code == 0, r.output
+    replay_summary = json.loads((cell / "studies" / "replay" / "summary.json").read_text())
+    assert all(c["final_fitness"] is not None for c in replay_summary["chains"].values())
+    retrain = json.loads((cell / "studies" / "retrain-best" / "summary.json").read_text())
+    (chain,) = retrain["chains"].values()
+    assert chain["learner"] == "forge-sf" and chain["stages"][0]["error"] is None
+    from forge.adapt.checkpoint import Checkpoint
+
+    stage = cell / "studies" / "retrain-best" / "prior-100-seed-0" / "individuals" / "s00" / "checkpoint"
+    assert Checkpoint.load(stage).kind == "forge-sf"

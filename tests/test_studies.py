@@ -23,17 +23,20 @@ def test_replay_chains_hold_the_total_budget():
     chains = {c.name: c for c in replay_chains(SEQ, 100, ["forward", "shuffle", "skip"], [0, 1], "forge-sf")}
     fwd = chains["forward-seed-0"]
     assert [s.reward_id for s in fwd.stages] == ["g00-c01", "g01-c02", "g02-c00"] and [s.budget for s in fwd.stages] == [100] * 3
-    skip = chains["skip-seed-1"]
-    assert [(s.reward_id, s.budget) for s in skip.stages] == [("g02-c00", 300)]
+    skip = chains["skip-i0_2-seed-1"]  # a short sequence keeps its first and last reward
+    assert [(s.reward_id, s.budget) for s in skip.stages] == [("g00-c01", 150), ("g02-c00", 150)]
     for seed in (0, 1):
         shuffled = chains[f"shuffle-seed-{seed}"]
         assert sorted(s.reward_id for s in shuffled.stages) == sorted(i for i, _ in SEQ)
         assert sum(s.budget for s in shuffled.stages) == 300
-    picked = {c.name: c for c in replay_chains(SEQ, 100, ["forward", "skip"], [0], "forge-sf", indices=[0, 2])}
-    assert [(s.reward_id, s.budget) for s in picked["forward-i0_2-seed-0"].stages] == [("g00-c01", 150), ("g02-c00", 150)]
-    assert [(s.reward_id, s.budget) for s in picked["skip-i0_2-seed-0"].stages] == [("g02-c00", 300)]
+    seven = [(f"g{i:02d}-c00", f"R{i}") for i in range(7)]
+    (paper,) = replay_chains(seven, 500, ["skip"], [0], "forge-sf")  # the paper's r0 -> r3 -> r6
+    assert [s.reward_id for s in paper.stages] == ["g00-c00", "g03-c00", "g06-c00"]
+    assert [s.budget for s in paper.stages] == [1166, 1166, 1168]
+    (only,) = replay_chains(SEQ, 100, ["skip"], [0], "forge-sf", indices=[2])
+    assert [(s.reward_id, s.budget) for s in only.stages] == [("g02-c00", 300)] and only.name == "skip-i2-seed-0"
     with pytest.raises(ConfigError, match="indices"):
-        replay_chains(SEQ, 100, ["forward"], [0], "forge-sf", indices=[5])
+        replay_chains(SEQ, 100, ["skip"], [0], "forge-sf", indices=[5])
     with pytest.raises(ConfigError, match="unknown replay mode"):
         replay_chains(SEQ, 100, ["backward"], [0], "forge-sf")
 
@@ -55,13 +58,14 @@ def test_replay_trains_the_winning_sequence_and_resumes_stage_by_stage(tmp_path)
     trained = []
     summary = replay(out.run_dir, ["forward", "skip"], [0, 1], executor=InProcessExecutor(),
                      on_stage=lambda c, k, r: trained.append((c.name, k)))
-    assert len(trained) == 2 * len(seq) + 2
+    assert len(trained) == 2 * len(seq) + 2 * 2  # a short sequence's skip trains its first and last reward
     fwd = summary["chains"]["forward-seed-1"]
     expected = _by_hand([(src, budget) for _, src in seq], 1)
     assert [s["fitness"] for s in fwd["stages"]] == pytest.approx(expected)
-    skip = summary["chains"]["skip-seed-0"]
-    assert skip["stages"][0]["budget"] == budget * len(seq) == skip["total_env_steps"] == fwd["total_env_steps"]
-    assert set(summary["groups"]) == {"forward", "skip"} and len(summary["groups"]["forward"]["scores"]) == 2
+    skip_name = next(n for n in summary["chains"] if n.startswith("skip") and n.endswith("seed-0"))
+    skip = summary["chains"][skip_name]
+    assert skip["total_env_steps"] == budget * len(seq) == fwd["total_env_steps"]
+    assert len(summary["groups"]) == 2 and len(summary["groups"]["forward"]["scores"]) == 2
     # a killed study: the last stage of one chain is lost; resuming trains that stage only
     last = RunStore(tmp_path / "run" / "studies" / "replay" / "forward-seed-0").ind(f"s{len(seq) - 1:02d}")
     (last / "result.json").unlink()
@@ -72,7 +76,7 @@ def test_replay_trains_the_winning_sequence_and_resumes_stage_by_stage(tmp_path)
     assert again["chains"] == summary["chains"]
     # another mode later adds to the same summary
     more = replay(out.run_dir, ["shuffle"], [0], executor=InProcessExecutor())
-    assert set(more["groups"]) == {"forward", "shuffle", "skip"}
+    assert {"forward", "shuffle"} <= set(more["groups"]) and len(more["groups"]) == 3
 
 
 def test_retrain_best_per_budget(tmp_path):

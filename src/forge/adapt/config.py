@@ -14,8 +14,9 @@ class AdaptConfig:
     """Settings for fine-tuning one candidate (FORGE learner) or training SB3 SAC (baselines).
 
     ``offline_fraction`` is the share of each minibatch drawn from the relabeled prior buffer. The
-    paper uses 0.5; on a small CPU-scale buffer that is mostly "standing still" a lower share learns
-    faster, which is why it is a setting (see ``benchmarks/RESULTS.md`` for the measurement).
+    paper uses 0.5, and so does the ``cpu`` preset: those rows show the critic states the child's own
+    policy does not visit (running, falling) under the child's reward, which is what gets a child
+    out of a still pose (see ``benchmarks/RESULTS.md``, "Fine-tuning settings on the v2 prior").
     """
 
     # FORGE fine-tuning
@@ -93,10 +94,11 @@ class AdaptConfig:
 
 PRESETS: dict[str, AdaptConfig] = {
     # Measured on a 2-core machine (benchmarks/RESULTS.md, "Making the prior pay"): on a cheetah prior
-    # whose exploration covers upright running, pi0/psi0 fine-tuned at lr 1e-3 with online minibatches
-    # runs at 1.9-2.6 m/s after 5K steps, ahead of fresh networks and SB3 SAC; so the paper's rule
-    # (every generation-0 child starts from pi0/psi0) is the default here too.
-    "cpu": AdaptConfig(lr=1e-3, offline_fraction=0.0, initial_policy="prior", relabel_size=100_000),
+    # whose exploration covers upright running, pi0/psi0 fine-tuned at lr 1e-3 with half of every
+    # minibatch from the relabeled buffer runs at 2.0-3.0 m/s after 5K steps on both velocity starters,
+    # ahead of fresh networks and SB3 SAC at every checkpoint to 20K; so the paper's rule (every
+    # generation-0 child starts from pi0/psi0) and its offline share are the defaults here too.
+    "cpu": AdaptConfig(lr=1e-3, offline_fraction=0.5, initial_policy="prior", relabel_size=100_000),
     "paper": AdaptConfig(lr=1e-4, batch_size=1024, offline_fraction=0.5),
 }
 

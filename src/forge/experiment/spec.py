@@ -112,9 +112,15 @@ class ExperimentSpec:
         """Build every cell's configuration now, so a typo fails before the first cell runs."""
         for cell in self.cells():
             try:
-                self.run_config(cell)
+                config = self.run_config(cell)
             except ConfigError as exc:
                 raise ConfigError(f"cell {cell.path}: {exc}") from None
+            if self.cell_workers > 1 and config.executor.kind == "ray":
+                # a cell task holds a Ray CPU; its candidates, as Ray tasks too, could wait for ever
+                raise ConfigError(
+                    f"cell {cell.path} trains its candidates on Ray, and --cell-workers {self.cell_workers} runs cells "
+                    "as Ray tasks: use one or the other (cells in parallel with serial candidates inside, or one "
+                    "cell at a time with executor.kind=ray)")
 
     # ---------------------------------------------------------------- storage
     def to_dict(self) -> dict[str, Any]:

@@ -56,12 +56,12 @@ def register(app: typer.Typer) -> None:
     def replay_command(
         run: Path = typer.Argument(..., help="Run directory of forge evolve."),
         mode: str = typer.Option("forward,shuffle,skip", "--mode", help="forward, shuffle, skip (comma-separated)."),
-        indices: Optional[str] = typer.Option(None, "--indices", help="Replay only these stages of the winning sequence, e.g. 0,3,6."),
+        indices: Optional[str] = typer.Option(None, "--indices", help="Stages skip keeps, e.g. 0,3,6 (default: first, middle, last)."),
         seeds: str = typer.Option("0,1,2", "--seeds", help="Seeds per mode: 0,1,2 or 0-4."),
         executor: Optional[str] = typer.Option(None, "--executor", help="serial or ray (default: the run's)."),
         ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster address."),
     ) -> None:
-        """Retrain the winning reward sequence forward, shuffled or skipped at a fixed total budget."""
+        """Retrain the winning reward sequence in order, shuffled or with stages skipped, at a fixed total budget."""
         from forge.studies import replay
 
         def go() -> None:

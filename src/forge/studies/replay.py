@@ -1,15 +1,15 @@
-"""Reward replay: is the *sequence* of evolved rewards what made the winner, or only its last reward?
+"""Reward replay: is the *sequence* of evolved rewards what made the winner, or only some of them?
 
 The winning individual's policy was trained on a chain of rewards r_0 → r_1 → … → r_k (its policy
 lineage), each for the run's budget B. A replay retrains from the start point (π0, or scratch for
 SAC) with the total budget T = (k + 1)·B held fixed:
 
-* ``forward``: the rewards in their evolved order, B each (a re-run of the curriculum on new seeds);
-* ``shuffle``: the same rewards in a random order per seed, B each;
-* ``skip``: only the final reward r_k, for all of T.
+* ``forward``: every reward in its evolved order, B each (a re-run of the curriculum on new seeds);
+* ``shuffle``: every reward in a random order per seed, B each;
+* ``skip``: only the stages at ``indices``, in order, T split evenly over them (the paper anchors
+  r_0 → r_3 → r_6 of seven). By default the first, middle and last stage, or the first and last when
+  the sequence is shorter than five.
 
-``indices`` picks a subsequence (e.g. 0, 3, 6) to replay instead of all of it; T is then split evenly
-over the picked stages (forward and shuffle) and skip still trains r_k alone for T.
 Results go to ``RUN/studies/replay/`` (one chain per mode and seed) with ``summary.json``.
 """
 
@@ -43,6 +43,12 @@ def split_budget(total: int, parts: int) -> list[int]:
     return [base] * (parts - 1) + [total - base * (parts - 1)]
 
 
+def default_skip_indices(length: int) -> list[int]:
+    """First, middle and last stage; first and last for sequences shorter than five."""
+    k = length - 1
+    return sorted({0, k // 2, k}) if length >= 5 else sorted({0, k})
+
+
 def replay_chains(
     sequence: Sequence[tuple[str, str]], budget: int, modes: Sequence[str], seeds: Sequence[int], learner: str,
     indices: Sequence[int] | None = None,
@@ -52,26 +58,22 @@ def replay_chains(
         if mode not in MODES:
             raise ConfigError(f"unknown replay mode {mode!r}; choose from {', '.join(MODES)}")
     total = budget * len(sequence)
-    if indices is not None:
-        bad = [i for i in indices if not 0 <= i < len(sequence)]
-        if bad or not indices:
-            raise ConfigError(f"--indices must pick stages 0..{len(sequence) - 1} of the winning sequence, got {list(indices)}")
-        picked = [sequence[i] for i in indices]
-    else:
-        picked = list(sequence)
-    tag = "" if indices is None else "-i" + "_".join(map(str, indices))
+    picked = list(indices) if indices is not None else default_skip_indices(len(sequence))
+    if not picked or any(not 0 <= i < len(sequence) for i in picked):
+        raise ConfigError(f"--indices must pick stages 0..{len(sequence) - 1} of the winning sequence, got {picked}")
     chains = []
     for mode in modes:
         for seed in seeds:
             if mode == "skip":
-                order = [sequence[-1]]
+                order, budgets = [sequence[i] for i in picked], split_budget(total, len(picked))
             elif mode == "shuffle":
-                order = [picked[i] for i in np.random.default_rng(seed).permutation(len(picked))]
+                order = [sequence[i] for i in np.random.default_rng(seed).permutation(len(sequence))]
+                budgets = [budget] * len(order)
             else:
-                order = picked
-            budgets = split_budget(total, len(order)) if (mode == "skip" or indices is not None) else [budget] * len(order)
+                order, budgets = list(sequence), [budget] * len(sequence)
             stages = tuple(Stage(ident, src, b) for (ident, src), b in zip(order, budgets))
-            chains.append(Chain(f"{mode}{tag}-seed-{seed}", int(seed), stages, learner,
+            name = f"skip-i{'_'.join(map(str, picked))}" if mode == "skip" else mode
+            chains.append(Chain(f"{name}-seed-{seed}", int(seed), stages, learner,
                                 {"mode": mode, "order": [s.reward_id for s in stages]}))
     return chains
 

@@ -1,0 +1,32 @@
+# The CPU-scale replication of the paper's comparisons on cheetah-run (docs/reproduce.md).
+# Run from the repository root:
+#   forge experiment --spec benchmarks/replication/cheetah-cpu.yaml --prior src/forge/data/priors/cheetah-quickstart-v2 --out EXP
+# Cells run in this order; a killed experiment continues with `forge experiment resume EXP`.
+task: cheetah-run
+designer: mutate
+methods:
+  - forge-island
+  - revolve-auto
+  - prior-only
+  - inherit-only
+  - forge-elite
+  - human=revolve-auto        # SB3 SAC on Gymnasium's own reward, as many env steps as a whole FORGE run
+  - revolve-10x=revolve-auto  # REvolve-auto at 10x the per-individual budget (the paper's ratio)
+seeds: 0-2
+settings:
+  # the quickstart's settings: 3 generations x 4 individuals x 5000 env steps, two islands of 4
+  - generations=3
+  - population=4
+  - islands=2
+  - capacity=4
+  - budget=5000
+  - adapt.eval_episodes=2
+  - executor.kind=ray
+  # the human reference: one individual, the env's reward, 90K steps = 30K pretraining + 12 x 5K
+  - human:designer=scripted
+  - human:reward_files=[benchmarks/replication/gym_reward.py]
+  - human:generations=1
+  - human:population=1
+  - human:islands=1
+  - human:budget=90000
+  - revolve-10x:budget=50000
