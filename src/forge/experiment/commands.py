@@ -57,7 +57,8 @@ def register(app: typer.Typer) -> None:
 
             from forge.errors import ConfigError
             from forge.evolution.commands import _task_files
-            from forge.experiment.runner import RichExperimentObserver, run_experiment
+            from forge.experiment.runner import run_experiment
+            from forge.experiment.view import RichExperimentObserver
             from forge.experiment.spec import ExperimentSpec, parse_variants
 
             cli_settings = [f"{k}={v}" for k, v in (("budget", budget), ("generations", generations),
@@ -97,7 +98,8 @@ def register(app: typer.Typer) -> None:
         report: bool = typer.Option(True, "--report/--no-report", help="Write EXP/report.html at the end."),
     ) -> None:
         """Continue an experiment: finished cells are skipped, unfinished ones continue where they stopped."""
-        from forge.experiment.runner import RichExperimentObserver, resume_experiment
+        from forge.experiment.runner import resume_experiment
+        from forge.experiment.view import RichExperimentObserver
 
         def go() -> None:
             try:
@@ -111,7 +113,7 @@ def register(app: typer.Typer) -> None:
     @group.command("status")
     def status_command(root: Path = typer.Argument(..., help="Experiment directory.")) -> None:
         """Every cell's status, generation and best fitness so far."""
-        from forge.experiment.runner import cell_states
+        from forge.experiment.store import cell_states
 
         def go() -> None:
             table = Table(title=str(root))
@@ -133,7 +135,7 @@ def _maybe_report(root: Path, wanted: bool) -> None:
     if not wanted:
         return
     from forge.errors import ForgeError
-    from forge.experiment.runner import ExperimentStore
+    from forge.experiment.store import ExperimentStore
     from forge.report.experiment_html import build_experiment_report
 
     if not ExperimentStore(root).exists():

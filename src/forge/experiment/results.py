@@ -12,7 +12,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from forge.experiment.runner import ExperimentStore
+from forge.experiment.store import ExperimentStore
 from forge.experiment.spec import Cell, ExperimentSpec
 
 

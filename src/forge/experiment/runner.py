@@ -9,85 +9,17 @@ experiment then ends with an error that lists it, and ``forge experiment resume 
 
 from __future__ import annotations
 
-import time
 import traceback
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-from rich.console import Console
-
 from forge.errors import ConfigError, ForgeError, Interrupted
 from forge.experiment.spec import Cell, ExperimentSpec
-from forge.io import atomic_write_json, atomic_write_text, read_json
-
-SPEC_FILE = "experiment.json"
-CELLS_FILE = "cells.json"
+from forge.experiment.store import CellState, ExperimentStore
 
 
 class ExperimentIncomplete(ForgeError):
     """Some cells failed; the rest are finished and kept."""
-
-
-@dataclass(frozen=True)
-class CellState:
-    cell: Cell
-    status: str  # pending | running | interrupted | finished | failed
-    generation: int = 0
-    generations: int = 0
-    best: float | None = None
-    error: str | None = None
-
-
-class ExperimentStore:
-    """The experiment directory: its spec, its cells' run directories and the cell status file."""
-
-    def __init__(self, root: str | Path) -> None:
-        self.root = Path(root)
-
-    def exists(self) -> bool:
-        return (self.root / SPEC_FILE).is_file()
-
-    def write_spec(self, spec: ExperimentSpec) -> None:
-        import yaml
-
-        atomic_write_json(self.root / SPEC_FILE, spec.to_dict())
-        atomic_write_text(self.root / "experiment.yaml", yaml.safe_dump(spec.to_dict(), sort_keys=False))
-
-    def read_spec(self) -> ExperimentSpec:
-        path = self.root / SPEC_FILE
-        if not path.is_file():
-            raise ConfigError(f"{self.root} is not an experiment directory (no {SPEC_FILE}); start one with forge experiment")
-        try:
-            return ExperimentSpec.from_dict(read_json(path))
-        except ValueError as exc:
-            raise ConfigError(f"{path} is not valid JSON ({exc}); it was not written by forge experiment") from None
-
-    def cell_dir(self, cell: Cell) -> Path:
-        return self.root / cell.path
-
-    def errors(self) -> dict[str, str]:
-        path = self.root / CELLS_FILE
-        return dict(read_json(path).get("failed", {})) if path.is_file() else {}
-
-    def write_errors(self, errors: Mapping[str, str]) -> None:
-        atomic_write_json(self.root / CELLS_FILE, {"failed": dict(sorted(errors.items()))})
-
-    def state(self, cell: Cell, generations: int = 0) -> CellState:
-        """What the cell's run directory says, plus a recorded failure if its last attempt failed."""
-        path = self.cell_dir(cell) / "state.json"
-        error = self.errors().get(cell.path)
-        if not path.is_file():
-            return CellState(cell, "failed" if error else "pending", generations=generations, error=error)
-        try:
-            state = read_json(path)
-        except ValueError:
-            return CellState(cell, "failed", generations=generations, error=f"unreadable {path}")
-        best = (state.get("best") or {}).get("fitness")
-        status = state.get("status", "running")
-        if error and status != "finished":
-            status = "failed"
-        return CellState(cell, status, int(state.get("generation", 0)), generations, best, error)
 
 
 # ------------------------------------------------------------------------------------ one cell
@@ -235,57 +167,3 @@ def _run_on_ray(
             ray.cancel(ref, force=True)
         if owns:
             ray.shutdown()
-
-
-# ------------------------------------------------------------------------------------ the view
-
-
-class RichExperimentObserver(ExperimentObserver):
-    """Cells done / to do, and inside the running cell the run's own live line and generation tables."""
-
-    def __init__(self, console: Console | None = None, quiet_cells: bool = False) -> None:
-        self.console = console or Console(stderr=True)
-        self.quiet_cells = quiet_cells
-        self.t0 = time.monotonic()
-        self.done = 0
-        self.total = 0
-
-    def experiment_start(self, spec: ExperimentSpec, root: Path, todo: list[Cell]) -> None:
-        self.total = len(spec.cells())
-        self.done = self.total - len(todo)
-        self.console.print(
-            f"[bold]experiment[/] {root}: {len(spec.methods)} methods × {len(spec.variants)} variants × "
-            f"{len(spec.seeds)} seeds = {self.total} cells, {len(todo)} to run")
-
-    def cell_start(self, cell: Cell, index: int, total: int) -> Any:
-        self.console.rule(f"cell {self.done + 1}/{self.total}: {cell.path}")
-        if self.quiet_cells:
-            return None
-        from forge.evolution.view import RichObserver
-
-        return RichObserver(self.console)
-
-    def cell_end(self, state: CellState) -> None:
-        self.done += state.status == "finished"
-        best = "-" if state.best is None else f"{state.best:.4g}"
-        colour = "green" if state.status == "finished" else "red"
-        self.console.print(f"[{colour}]{state.status}[/] {state.cell.path}: best {best}"
-                           + (f" ({state.error.splitlines()[0]})" if state.error else "")
-                           + f"   [{self.done}/{self.total} cells, {time.monotonic() - self.t0:.0f} s]")
-
-    def poll(self, states: list[CellState]) -> None:
-        now = time.monotonic()
-        if now - getattr(self, "_last_poll", 0.0) < 30:
-            return
-        self._last_poll = now
-        running = ", ".join(f"{s.cell.path} gen {s.generation}/{s.generations}" for s in states)
-        self.console.print(f"[dim]{self.done}/{self.total} cells done; running: {running}[/]")
-
-
-def cell_states(root: str | Path) -> list[CellState]:
-    """The state of every cell of an experiment directory (for ``forge experiment status``)."""
-    store = ExperimentStore(root)
-    spec = store.read_spec()
-    return [store.state(c, spec.run_config(c).evolution.generations) for c in spec.cells()]
-
-

@@ -21,7 +21,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """A run: fitness per generation, individuals, lineage, winning rewards. An experiment: methods
         side by side with CIs, curves, performance profile, costs."""
-        from forge.experiment.runner import ExperimentStore
+        from forge.experiment.store import ExperimentStore
         from forge.report.html import build_report
 
         try:

@@ -21,7 +21,7 @@ from typing import Any, Mapping
 from forge.errors import ForgeError
 from forge.experiment import results as res
 from forge.experiment import stats
-from forge.experiment.runner import ExperimentStore
+from forge.experiment.store import ExperimentStore
 from forge.io import atomic_write_json, atomic_write_text
 from forge.report import experiment_figures as figs
 from forge.report.html import CSS, _f, studies_table, study_rows
