@@ -58,11 +58,11 @@ def test_fine_tuning_from_pi0_raises_the_return_of_a_linear_reward(prior):
         assert tuner.start == "prior"
         torch.testing.assert_close(tuner.fit.z, reward.weights, rtol=1e-3, atol=1e-4)
         zero_shot = mean_linear_reward(task, tuner.policy(), reward)
-        tuner.train(3000)
+        tuner.train(5000)
         gains.append(mean_linear_reward(task, tuner.policy(), reward) - zero_shot)
-    # measured on the shipped v2 prior: pi0 scores -0.36; the first 2000 steps move the return by
-    # -0.4 ... +0.1 depending on seed and float rounding, after 3000 steps it has risen by ~1
-    assert min(gains) > 0.25 and max(gains) > 0.5, gains
+    # measured on the shipped v2 prior with the cpu preset (half of each batch offline): after 3000
+    # steps the return has moved by -0.2 ... +0.05, after 5000 it has risen by 2.45 and 2.55
+    assert min(gains) > 1.0 and max(gains) > 1.5, gains
 
 
 def test_auto_start_inherits_pi0_only_for_rewards_the_features_express():
