@@ -1,6 +1,6 @@
 """Relabel throughput: 100k humanoid transitions under scalar-only and vectorisable rewards.
 
-DESIGN §11 asks for relabel + skill inference of 100k transitions in under 5 s; the relabel part of
+The quality bar is relabel + skill inference of 100k transitions in under 5 s; the relabel part of
 that is measured here, for the two kinds of reward an LLM writes:
 
 * scalar-only programs (``if`` on scalars, ``math`` functions, Python loops over joints), which

@@ -1,4 +1,4 @@
-"""Fine-tuning from the pretrained π0/ψ0 under a reward that is exactly linear in φ̃ (DESIGN §7).
+"""Fine-tuning from the pretrained π0/ψ0 under a reward that is exactly linear in φ̃ (docs/adapt.md).
 
 For r = φ̃(s')ᵀw the successor-feature value ψᵀw is exact, so this checks the fine-tuner itself,
 independent of how well the features express a hand-written reward: starting from the shipped

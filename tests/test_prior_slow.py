@@ -25,7 +25,7 @@ def cheetah_prior(tmp_path_factory):
 
 
 def test_forward_velocity_is_linear_in_features(cheetah_prior):
-    """DESIGN §12: a least-squares fit of forward velocity on φ̃ reached R² 0.65-0.80 in the prototype;
+    """An early prototype's least-squares fit of forward velocity on φ̃ reached R² 0.65-0.80 in the prototype;
     our 30K/10K cpu prior gives 0.59 held out, so a third of the budget must still clear 0.3."""
     nxt = torch.as_tensor(np.asarray(cheetah_prior.buffer.next_observations))
     f = cheetah_prior.features(nxt).double()

@@ -3,7 +3,7 @@
 For such a reward the successor-feature value ψ(s, a, ẑ)ᵀw is exact (nothing is left for the
 residual critic), so it isolates the learner from the question of how well the features express a
 hand-written reward. Two uses: checking that fine-tuning from the pretrained π0/ψ0 improves on the
-zero-shot policy (a test of DESIGN §7), and probing what a prior's skills do — w = the least-squares
+zero-shot policy (a test of the fine-tuner itself, docs/adapt.md), and probing what a prior's skills do — w = the least-squares
 fit of some quantity on φ̃ is the "linear shadow" of that quantity, and comparing a policy's return
 under the shadow with the quantity itself shows where the features can be gamed.
 """

@@ -1,13 +1,13 @@
 """Inherited fine-tuning of the skill-conditioned actor and successor features under one reward.
 
-The loop (DESIGN §7): relabel a subset of the prior buffer with the candidate reward, infer z* in
+The loop (docs/adapt.md): relabel a subset of the prior buffer with the candidate reward, infer z* in
 closed form, then interact online with mu(s, z_hat) + noise. Each update trains psi by TD on the frozen
 features phi~(s') (twin ensemble, the target twin chosen by the smaller value), a scalar residual
 critic on r - phi~(s')^T z* (the part of the reward the features cannot express), and, every
 ``actor_delay`` steps, the actor by deterministic policy gradient on min_k [psi_k^T z* + Q_res,k].
 z* is re-fitted every ``refit_every`` steps on offline + online rows, reusing the cached Gram matrix.
 
-Speed matters here (DESIGN §12): the online buffer is preallocated torch storage written in place,
+Speed matters here (benchmarks/RESULTS.md): the online buffer is preallocated torch storage written in place,
 features of new observations are computed once at insertion, the twin critics are one batched
 ensemble call, and losses are accumulated as tensors and read only when metrics are logged.
 """

@@ -1,4 +1,4 @@
-"""Reward designers: they write the reward programs that evolution tries (DESIGN §9).
+"""Reward designers: they write the reward programs that evolution tries (docs/llm.md).
 
 * :class:`LLMDesigner` asks any OpenAI-compatible endpoint, repairing rejected code and caching
   every reply on disk;

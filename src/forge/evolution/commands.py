@@ -70,7 +70,7 @@ def build_run_config(
             and not any(o.startswith("propose_workers=") for o in overrides or []):
         import dataclasses
 
-        # DESIGN §9: K requests in flight; an explicit llm.max_in_flight (or its env variable) caps it
+        # K designer requests in flight (docs/llm.md); an explicit llm.max_in_flight (or its env variable) caps it
         limit = cfg.llm.get("max_in_flight") or os.environ.get("FORGE_LLM_MAX_IN_FLIGHT") or cfg.evolution.population
         cfg = dataclasses.replace(cfg, propose_workers=max(1, min(int(limit), cfg.evolution.population)))
     return cfg

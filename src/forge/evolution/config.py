@@ -22,7 +22,7 @@ from forge.execution.jobs import DEFAULT_TRAINER
 
 @dataclass(frozen=True)
 class EvolutionConfig:
-    """The evolutionary search itself (DESIGN §8 defaults; ``budget`` is env steps per individual).
+    """The evolutionary search itself (the paper's defaults, docs/evolution.md; ``budget`` is env steps per individual).
 
     ``budget`` defaults to a CPU-sized 5000 steps; the paper used 500_000 (5M for revolve-auto).
     """

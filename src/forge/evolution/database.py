@@ -5,7 +5,7 @@ and returns a new database or a choice; nothing is mutated and nothing hides a g
 what lets the loop derive each draw from (run seed, generation, child) and a resumed run replay the
 very same decisions, and what lets the rules be unit-tested on hand-made populations.
 
-Rules (DESIGN §8, Algorithm 1 of the reference paper):
+Rules (docs/evolution.md, Algorithm 1 of the reference paper):
 
 * generation 0: each child goes to a uniformly random island and is accepted;
 * island selection: softmax(island mean fitness / T) over the islands holding enough members;

@@ -1,4 +1,4 @@
-"""The run directory (DESIGN §8). Only the driver writes it, and every write is atomic.
+"""The run directory (docs/architecture.md, "The run-directory contract"). Only the driver writes it, and every write is atomic.
 
 Layout::
 

@@ -3,7 +3,7 @@
 Twin networks (the two HILP feature nets, the twin successor-feature critics, the exploration
 agent's twin critic) are one *ensemble* module whose weights carry a leading ensemble axis and run
 as one batched matmul (``torch.baddbmm``). On two CPU cores this is what separates a usable learner
-from a slow one (DESIGN §12): two separate modules cost two kernel launches per layer and twice the
+from a slow one (benchmarks/RESULTS.md): two separate modules cost two kernel launches per layer and twice the
 Python overhead.
 
 Every network owns a fixed observation normaliser (``obs_loc``/``obs_scale`` buffers, saved with the
@@ -68,7 +68,7 @@ class EnsembleMLP(nn.Module):
     """in -> hidden (LayerNorm, tanh) -> hidden (ReLU) -> out, for ``n`` members at once.
 
     The LayerNorm + tanh input layer bounds the first activations whatever the input scale, which is
-    what kept TD learning stable with γ = 0.98 in the prototype (DESIGN §12).
+    what kept TD learning stable with γ = 0.98 in an early prototype (benchmarks/RESULTS.md).
     """
 
     def __init__(self, n: int, d_in: int, hidden: int, d_out: int, out_gain: float = 1.0):

@@ -1,6 +1,6 @@
 """Reward programs: untrusted code from an LLM, made safe to run and fast to relabel with.
 
-Pipeline (DESIGN §5): :func:`extract_source` finds ``compute_reward`` in a raw reply,
+Pipeline (docs/rewards.md): :func:`extract_source` finds ``compute_reward`` in a raw reply,
 :func:`validate_source` checks its syntax tree against allow-lists, :class:`RewardProgram`
 trial-runs it in a limited child process on :func:`sample_reward_inputs` states and then serves
 per-step calls and batched relabeling. :class:`ComponentTracker` and

@@ -5,7 +5,7 @@ it in a child process on real states, and only then compile it in this process. 
 the program runs in-process (the per-step callable is on the training loop's hot path, and the
 relabel path must be fast); a failure at that point raises ``RewardError(stage="runtime")`` with
 the traceback, which the executor turns into a failed candidate. Wall-clock containment of a
-program that hangs only on states its trial never saw is the executor's job (DESIGN §10).
+program that hangs only on states its trial never saw is the executor's job (docs/evolution.md, "Executors").
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The built-in tasks (DESIGN §4) and their embodiments."""
+"""The built-in tasks (README "Tasks", docs/architecture.md) and their embodiments."""
 
 from __future__ import annotations
 

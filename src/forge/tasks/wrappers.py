@@ -1,4 +1,4 @@
-"""Environment wrappers that turn stock Gymnasium envs into the tasks of DESIGN §4."""
+"""Environment wrappers that turn stock Gymnasium envs into the built-in tasks (README "Tasks")."""
 
 from __future__ import annotations
 
