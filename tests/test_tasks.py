@@ -192,3 +192,20 @@ def test_cli_lists_the_four_tasks_with_their_dims():
         row = listed[name]
         assert (row["embodiment"], row["obs_dim"], row["act_dim"], row["max_steps"]) == (embodiment, obs_dim, act_dim, max_steps)
         assert {"name", "env_id", "reward_inputs"} <= set(row)
+
+
+def test_cli_version_and_a_narrow_tasks_table_keep_identifiers_whole():
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, COLUMNS="80")
+    version = subprocess.run([sys.executable, "-m", "forge.cli", "--version"], capture_output=True, text=True, env=env)
+    assert version.returncode == 0 and "forge 0." in version.stdout and "torch " in version.stdout
+    assert "mujoco " in version.stdout and "ray " in version.stdout
+    table = subprocess.run([sys.executable, "-m", "forge.cli", "tasks"], capture_output=True, text=True, env=env)
+    assert table.returncode == 0, table.stderr
+    assert max(len(line) for line in table.stdout.splitlines()) <= 80
+    for ident in ("adroit-door", "AdroitHandDoor-v1", "humanoid-locomotion", "HumanoidStandup-v4", "376/17/1000"):
+        assert ident in table.stdout
+    assert "fitness: mean forward (x) velocity" in " ".join(table.stdout.split())

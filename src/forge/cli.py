@@ -7,13 +7,13 @@ import logging
 import os
 import sys
 from pathlib import Path
-from typing import Callable, List, Optional, TypeVar
+from typing import List, Optional
 
 import typer
-from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
-from forge.errors import ForgeError, Interrupted
+from forge.console import console, guard, out
 
 app = typer.Typer(
     add_completion=False,
@@ -21,9 +21,29 @@ app = typer.Typer(
     help="FORGE: evolve reward programs with an LLM while policies inherit and fine-tune a skill prior.",
     pretty_exceptions_enable=False,
 )
-console = Console(stderr=True)
-out = Console()
-T = TypeVar("T")
+
+
+def versions() -> dict[str, str]:
+    """FORGE's version and those of the libraries a result depends on (for bug reports and papers)."""
+    from importlib import metadata
+
+    out: dict[str, str] = {}
+    for name, dist in (("forge", "forge-rl"), ("torch", "torch"), ("gymnasium", "gymnasium"), ("mujoco", "mujoco"),
+                       ("ray", "ray"), ("stable-baselines3", "stable-baselines3"), ("python", None)):
+        if dist is None:
+            out[name] = sys.version.split()[0]
+            continue
+        try:
+            out[name] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        print("  ".join(f"{k} {v}" for k, v in versions().items()))
+        raise typer.Exit()
 
 
 @app.callback()
@@ -32,6 +52,8 @@ def _global(
         None, "--task-file", help="Python file that registers your own task(s); may be repeated."
     ),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+    version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                 help="Print the versions of FORGE, torch, gymnasium, mujoco, ray and SB3, then exit."),
 ) -> None:
     logging.basicConfig(level=logging.DEBUG if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     files = list(task_file or []) + [Path(p) for p in os.environ.get("FORGE_TASK_FILES", "").split(os.pathsep) if p]
@@ -39,20 +61,7 @@ def _global(
         from forge.tasks import load_task_file
 
         for path in files:
-            _guard(lambda: load_task_file(path))
-
-
-def _guard(fn: Callable[[], T]) -> T:
-    """Run ``fn``; a :class:`ForgeError` becomes one red sentence and exit status 2, not a traceback
-    (an :class:`~forge.errors.Interrupted` job one yellow sentence and status 130)."""
-    try:
-        return fn()
-    except Interrupted as exc:
-        console.print(f"[yellow]{exc}[/]")
-        raise typer.Exit(130) from None
-    except ForgeError as exc:
-        console.print(f"[bold red]error:[/] {exc}")
-        raise typer.Exit(2) from None
+            guard(lambda: load_task_file(path))
 
 
 @app.command("tasks")
@@ -64,15 +73,23 @@ def tasks_command(as_json: bool = typer.Option(False, "--json", help="Print a JS
     if as_json:
         out.print_json(json.dumps(summaries)) if sys.stdout.isatty() else print(json.dumps(summaries, indent=2))
         return
-    table = Table(title="FORGE tasks")
-    for col in ("name", "env id", "obs", "act", "steps", "embodiment", "reward inputs", "fitness"):
-        table.add_column(col, overflow="fold")
+    # identifiers are never broken mid-word; the descriptions fold, beside the table when the
+    # terminal is wide and under it, one paragraph per task, when it is not
+    wide = out.width >= 120
+    table = Table(title="FORGE tasks", show_lines=wide)
+    for col in ("name", "env id", "obs/act/steps", "embodiment"):
+        table.add_column(col, no_wrap=True)
+    if wide:
+        table.add_column("reward inputs", overflow="fold", ratio=1)
+        table.add_column("fitness", overflow="fold", ratio=1)
     for s in summaries:
-        table.add_row(
-            s["name"], s["env_id"], str(s["obs_dim"]), str(s["act_dim"]), str(s["max_steps"]),
-            s["embodiment"], ", ".join(s["reward_inputs"]), s["fitness"],
-        )
+        ids = (s["name"], s["env_id"], f"{s['obs_dim']}/{s['act_dim']}/{s['max_steps']}", s["embodiment"])
+        table.add_row(*ids, *((", ".join(s["reward_inputs"]), s["fitness"]) if wide else ()))
     out.print(table)
+    if not wide:
+        for s in summaries:
+            out.print(f"[bold]{escape(s['name'])}[/]  reward inputs: {escape(', '.join(s['reward_inputs']))}\n"
+                      f"  fitness: {escape(s['fitness'])}")
 
 
 @app.command("quickstart")
@@ -92,7 +109,7 @@ def quickstart_command(
         console.print(f"finished in {summary['wall_time_s'] / 60:.1f} min with the {summary['designer']} designer")
         console.print(f"report: [bold]{summary['report']}[/]")
 
-    _guard(run)
+    guard(run)
 
 
 COMMAND_MODULES: tuple[str, ...] = (

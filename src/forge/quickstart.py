@@ -84,7 +84,7 @@ def ensure_prior(settings: QuickstartSettings, console: Console) -> Path:
 def run_quickstart(out: str | Path | None = None, settings: QuickstartSettings | None = None, console: Console | None = None) -> dict[str, Any]:
     """Run the quickstart end to end and return a summary (also printed)."""
     from forge.evolution import EvolutionConfig, ExecutorConfig, RunConfig, run_evolution
-    from forge.evolution.commands import default_designer
+    from forge.designers.factory import default_designer
     from forge.evolution.store import RunStore
     from forge.evolution.view import RichObserver
     from forge.report.html import build_report

@@ -10,8 +10,8 @@ import typer
 
 
 def register(app: typer.Typer) -> None:
-    from forge.cli import _guard, out
-    from forge.cli import out as stdout
+    from forge.console import guard, out
+    from forge.console import out as stdout
 
     @app.command("evaluate")
     def evaluate_command(
@@ -49,7 +49,7 @@ def register(app: typer.Typer) -> None:
                 if video is not None:
                     out.print(f"video: {payload['video']}")
 
-        _guard(run)
+        guard(run)
 
     @app.command("collect")
     def collect_command(
@@ -73,7 +73,7 @@ def register(app: typer.Typer) -> None:
             path = collect_episodes(spec, policy, episodes, seed, out)
             stdout.print(f"wrote {episodes} episode(s) of {spec.name} to {path}")
 
-        _guard(run)
+        guard(run)
 
     bench = typer.Typer(help="Throughput benchmarks.", no_args_is_help=True)
     app.add_typer(bench, name="bench")
@@ -99,4 +99,4 @@ def register(app: typer.Typer) -> None:
                     f"SB3 SAC {result['sb3_steps_per_s']:.0f} env-steps/s, ratio {result['ratio']:.2f}x"
                 )
 
-        _guard(run)
+        guard(run)

@@ -19,34 +19,17 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-import gymnasium as gym
 import numpy as np
 import torch
 
 from forge.adapt.checkpoint import Checkpoint
 from forge.adapt.config import AdaptConfig
 from forge.adapt.reward_env import CandidateReward
+from forge.adapt.sf_checkpoint import SF_KIND, ActionScale, load_sf_weights, network_shapes
 from forge.adapt.skill import SkillFit, fit_skill, refit_skill
 from forge.errors import ForgeError
 from forge.prior.networks import make_adam
-from forge.prior.recording import unit_action_scale
 from forge.tasks import TaskSpec
-
-SF_KIND = "forge-sf"
-
-
-class ActionScale:
-    """Maps the actor's [-1, 1] output to the env's action box and back."""
-
-    def __init__(self, space: gym.spaces.Box):
-        self.center, self.half = unit_action_scale(space)  # the same mapping pretraining used
-
-    def to_env(self, a: np.ndarray) -> np.ndarray:
-        return self.center + self.half * a
-
-    def from_env(self, a: np.ndarray) -> np.ndarray:
-        return (np.asarray(a, dtype=np.float32) - self.center) / self.half
-
 
 @dataclass
 class OfflineData:
@@ -345,7 +328,6 @@ def starting_point(config: AdaptConfig, skill_r2: float) -> str:
 
 def fresh_networks(actor: torch.nn.Module, sf: torch.nn.Module) -> tuple[torch.nn.Module, torch.nn.Module]:
     """Newly initialised actor and psi of the same sizes, keeping the prior's observation normaliser."""
-    from forge.adapt.policy import network_shapes
     from forge.prior import Actor, SuccessorFeatures
 
     shapes = network_shapes(actor, sf)
@@ -354,18 +336,3 @@ def fresh_networks(actor: torch.nn.Module, sf: torch.nn.Module) -> tuple[torch.n
     new_actor.set_normaliser(actor.obs_loc, actor.obs_scale)
     new_sf.set_normaliser(sf.obs_loc, sf.obs_scale)
     return new_actor, new_sf
-
-
-def sf_checkpoint(actor: torch.nn.Module, sf: torch.nn.Module, fit: SkillFit, meta: dict[str, Any]) -> Checkpoint:
-    tensors = {f"actor.{k}": v for k, v in actor.state_dict().items()}
-    tensors.update({f"sf.{k}": v for k, v in sf.state_dict().items()})
-    tensors["z"] = fit.z
-    tensors["z_hat"] = fit.z_hat
-    return Checkpoint.of(SF_KIND, tensors, meta)
-
-
-def load_sf_weights(actor: torch.nn.Module, sf: torch.nn.Module, checkpoint: Checkpoint) -> None:
-    if checkpoint.kind != SF_KIND:
-        raise ForgeError(f"FORGE fine-tuning continues {SF_KIND!r} checkpoints, but the parent is {checkpoint.kind!r}")
-    actor.load_state_dict({k[6:]: v for k, v in checkpoint.tensors.items() if k.startswith("actor.")})
-    sf.load_state_dict({k[3:]: v for k, v in checkpoint.tensors.items() if k.startswith("sf.")})

@@ -2,35 +2,16 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
 from forge.adapt.checkpoint import Checkpoint
+from forge.adapt.sf_checkpoint import SF_KIND, ActionScale, build_sf_networks
 from forge.errors import ForgeError
 from forge.tasks import Policy, TaskSpec
-
-
-def network_shapes(actor: torch.nn.Module, sf: torch.nn.Module) -> dict[str, dict[str, int]]:
-    """Constructor arguments of the actor and successor features, stored in checkpoint metadata."""
-    return {
-        "actor": {k: int(getattr(actor, k)) for k in ("obs_dim", "act_dim", "z_dim", "hidden")},
-        "sf": {k: int(getattr(sf, k)) for k in ("obs_dim", "act_dim", "z_dim", "hidden", "n_critics")},
-    }
-
-
-def build_sf_networks(checkpoint: Checkpoint, device: str = "cpu") -> tuple[torch.nn.Module, torch.nn.Module]:
-    from forge.adapt.finetune import load_sf_weights
-    from forge.prior import Actor, SuccessorFeatures
-
-    shapes = checkpoint.meta.get("networks")
-    if not shapes:
-        raise ForgeError("this checkpoint does not record its network sizes; it was not written by FORGE's fine-tuner")
-    actor = Actor(**shapes["actor"]).to(device)
-    sf = SuccessorFeatures(**shapes["sf"]).to(device)
-    load_sf_weights(actor, sf, Checkpoint(checkpoint.kind, {k: v.to(device) for k, v in checkpoint.tensors.items()}, checkpoint.meta))
-    return actor.eval(), sf.eval()
 
 
 def load_policy(checkpoint: Checkpoint, task: TaskSpec, device: str = "cpu") -> Policy:
@@ -44,7 +25,7 @@ def load_policy(checkpoint: Checkpoint, task: TaskSpec, device: str = "cpu") -> 
         from forge.adapt.sac import sac_policy_from_checkpoint
 
         return sac_policy_from_checkpoint(task, checkpoint, device)
-    if checkpoint.kind != "forge-sf":
+    if checkpoint.kind != SF_KIND:
         raise ForgeError(f"unknown checkpoint kind {checkpoint.kind!r}")
     actor, _ = build_sf_networks(checkpoint, device)
     return skill_policy(actor, checkpoint.tensors["z_hat"].to(device), task, device)
@@ -52,8 +33,6 @@ def load_policy(checkpoint: Checkpoint, task: TaskSpec, device: str = "cpu") -> 
 
 def skill_policy(actor: torch.nn.Module, z_hat: torch.Tensor, task: TaskSpec, device: str = "cpu") -> Policy:
     """mu(s, z_hat) without noise, rescaled to the task's action box."""
-    from forge.adapt.finetune import ActionScale
-
     env = task.make_env()
     scale = ActionScale(env.action_space)
     env.close()
@@ -66,19 +45,16 @@ def skill_policy(actor: torch.nn.Module, z_hat: torch.Tensor, task: TaskSpec, de
     return act
 
 
-def resolve_checkpoint_dir(path: str) -> "Path":
+def resolve_checkpoint_dir(path: str) -> Path:
     """A checkpoint folder from a checkpoint, an individual's folder, or a run (its fittest individual)."""
-    from pathlib import Path
-
     p = Path(path)
-    if (p / "state.json").is_file():  # a run directory: take the fittest individual
-        from forge.evolution.store import RunStore
+    if (p / "state.json").is_file():  # a run directory: its state names the fittest individual
+        from forge.io import read_json
 
-        store = RunStore(p)
-        best = store.best()
-        if best is None:
+        best = read_json(p / "state.json").get("best")
+        if not best:
             raise ForgeError(f"run {p} has no successful individual yet, so there is no policy to load")
-        p = store.ind(best[0])
+        p = p / "individuals" / str(best["id"])
     if (p / "checkpoint").is_dir():
         p = p / "checkpoint"
     return p

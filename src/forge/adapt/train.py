@@ -103,8 +103,8 @@ def train_candidate(
 
 
 def _train_forge(task, reward, init, budget, config, prior, seed, device, progress):
-    from forge.adapt.finetune import SFFineTuner, sf_checkpoint
-    from forge.adapt.policy import network_shapes
+    from forge.adapt.finetune import SFFineTuner
+    from forge.adapt.sf_checkpoint import network_shapes, sf_checkpoint
 
     tuner = SFFineTuner(prior, task, reward, config, init=init, seed=seed, device=device)
     out = tuner.train(budget, progress)

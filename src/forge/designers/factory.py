@@ -14,6 +14,12 @@ from forge.errors import ForgeError
 DESIGNERS = ("auto", "llm", "mutate", "scripted")
 
 
+def default_designer() -> str:
+    """The designer a run uses when none is named: the LLM when an endpoint is configured in the
+    environment, else the offline mutation operator."""
+    return "llm" if os.environ.get(ENV_BASE_URL) else "mutate"
+
+
 def make_designer(
     name: str,
     *,
@@ -30,8 +36,7 @@ def make_designer(
     """
     key = (name or "auto").strip().lower()
     if key == "auto":
-        configured = (llm is not None and llm.base_url) or os.environ.get(ENV_BASE_URL)
-        key = "llm" if configured else "mutate"
+        key = "llm" if llm is not None and llm.base_url else default_designer()
     if key == "llm":
         config = llm if llm is not None else LLMConfig.from_env()
         if no_fitness:

@@ -15,11 +15,6 @@ from forge.errors import ConfigError
 console = Console(stderr=True)
 
 
-def default_designer() -> str:
-    """The LLM when an endpoint is configured in the environment, else the offline mutation operator."""
-    return "llm" if os.environ.get("FORGE_LLM_BASE_URL") else "mutate"
-
-
 def build_run_config(
     *,
     task: str | None,
@@ -62,6 +57,8 @@ def build_run_config(
         "task_files": task_files or None,
     }
     if designer is None and "designer" not in base:
+        from forge.designers.factory import default_designer
+
         cli["designer"] = "scripted" if reward_files else default_designer()
     if executor is None and ray_address is not None:
         cli["executor.kind"] = "ray"
@@ -83,7 +80,7 @@ def _task_files(ctx: typer.Context) -> list[str]:
 
 
 def register(app: typer.Typer) -> None:
-    from forge.cli import _guard
+    from forge.console import guard
 
     @app.command("evolve")
     def evolve_command(
@@ -131,7 +128,7 @@ def register(app: typer.Typer) -> None:
                 observer.stop()
             console.print(f"run directory: {run_dir}   (report: forge report {run_dir})")
 
-        _guard(go)
+        guard(go)
 
     @app.command("resume")
     def resume_command(
@@ -158,4 +155,4 @@ def register(app: typer.Typer) -> None:
                 observer.stop()
             console.print(f"run directory: {run}   (report: forge report {run})")
 
-        _guard(go)
+        guard(go)

@@ -33,7 +33,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from forge.adapt.candidate import CandidateResult
-from forge.errors import ConfigError, ForgeError, Interrupted
+from forge.errors import ConfigError, Interrupted
 from forge.evolution import database as dbf
 from forge.evolution import tensorboard_log
 from forge.evolution.config import EvolutionConfig, RunConfig

@@ -17,7 +17,7 @@ def _split(value: Optional[str]) -> Optional[list[str]]:
 
 
 def register(app: typer.Typer) -> None:
-    from forge.cli import _guard
+    from forge.console import guard
 
     group = typer.Typer(
         help="Grids of methods × variants × seeds, each cell an ordinary run directory; resumable cell by cell.",
@@ -88,7 +88,7 @@ def register(app: typer.Typer) -> None:
             finally:
                 _maybe_report(root, report)
 
-        _guard(go)
+        guard(go)
 
     @group.command("resume")
     def resume_command(
@@ -108,7 +108,7 @@ def register(app: typer.Typer) -> None:
             finally:
                 _maybe_report(root, report)
 
-        _guard(go)
+        guard(go)
 
     @group.command("status")
     def status_command(root: Path = typer.Argument(..., help="Experiment directory.")) -> None:
@@ -127,7 +127,7 @@ def register(app: typer.Typer) -> None:
             done = sum(s.status == "finished" for s in states)
             console.print(f"{done}/{len(states)} cells finished")
 
-        _guard(go)
+        guard(go)
 
 
 def _maybe_report(root: Path, wanted: bool) -> None:

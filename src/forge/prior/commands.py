@@ -10,7 +10,7 @@ import typer
 
 
 def register(app: typer.Typer) -> None:
-    from forge.cli import _guard, out
+    from forge.console import guard, out
 
     @app.command("pretrain")
     def pretrain_command(
@@ -64,7 +64,7 @@ def register(app: typer.Typer) -> None:
                 f"{prior.manifest.get('pretraining_env_steps', prior.manifest.get('env_steps', 0)):,} env steps in all"
             )
 
-        _guard(run)
+        guard(run)
 
     @app.command("coverage")
     def coverage_command(
@@ -76,7 +76,7 @@ def register(app: typer.Typer) -> None:
 
         from forge.prior.coverage import prior_coverage
 
-        report = _guard(lambda: prior_coverage(prior))
+        report = guard(lambda: prior_coverage(prior))
         if as_json:
             print(json.dumps(report, indent=2))
             return

@@ -49,7 +49,7 @@ def print_summary(summary: dict[str, Any], title: str) -> None:
 
 
 def register(app: typer.Typer) -> None:
-    from forge.cli import _guard
+    from forge.console import guard
     from forge.experiment.spec import parse_seeds
 
     @app.command("replay")
@@ -72,7 +72,7 @@ def register(app: typer.Typer) -> None:
                                    f"{summary['total_env_steps']:,} env steps per chain")
             console.print(f"summary: {Path(run) / 'studies' / 'replay' / 'summary.json'}")
 
-        _guard(go)
+        guard(go)
 
     @app.command("retrain-best")
     def retrain_command(
@@ -93,4 +93,4 @@ def register(app: typer.Typer) -> None:
             print_summary(summary, f"retraining {summary['reward']}")
             console.print(f"summary: {Path(run) / 'studies' / 'retrain-best' / 'summary.json'}")
 
-        _guard(go)
+        guard(go)
