@@ -42,9 +42,9 @@ def propose_command(
     no_trial: bool = typer.Option(False, "--no-trial", help="Validate only; skip the trial run on sampled states."),
 ) -> None:
     """Write N reward proposals (code, prompt, raw reply, rationale) for a task into --out."""
-    from forge.cli import _guard, console, out
+    from forge.console import console, guard, out
 
-    result = _guard(lambda: _propose(
+    result = guard(lambda: _propose(
         task, designer, n, list(parent or []), out_dir, seed, no_fitness, base_url, model, temperature,
         max_in_flight, cache, no_trial,
     ))
