@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from forge.prior import BufferError, EpisodeBuffer, TorchTransitions
+from forge.prior import EpisodeBufferError, EpisodeBuffer, TorchTransitions
 
 
 def make_buffer(lengths=(50, 30, 120), obs_dim=3, act_dim=2, seed=0) -> EpisodeBuffer:
@@ -31,7 +31,7 @@ def test_add_and_aliases():
     np.testing.assert_array_equal(inputs["observation"], buf.next_observations[[0, 60, 199]])
     np.testing.assert_array_equal(inputs["action"], buf.actions[[0, 60, 199]])
     assert inputs["joint_forces"].shape == (3, 4) and inputs["door_hinge"].shape == (3,)
-    with pytest.raises(BufferError):
+    with pytest.raises(EpisodeBufferError):
         buf.reward_inputs([0], names=["qpos"])
     # observation continuity within an episode: s'_t == s_{t+1}
     np.testing.assert_array_equal(buf.next_observations[:49], buf.observations[1:50])
@@ -69,7 +69,7 @@ def test_save_load_mmap_round_trip(tmp_path):
 def test_incomplete_directory_is_rejected(tmp_path):
     make_buffer().save(tmp_path / "b")
     (tmp_path / "b" / "buffer.json").unlink()
-    with pytest.raises(BufferError, match="no complete buffer"):
+    with pytest.raises(EpisodeBufferError, match="no complete buffer"):
         EpisodeBuffer.load(tmp_path / "b")
 
 

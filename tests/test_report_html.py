@@ -68,3 +68,13 @@ def test_report_on_run_with_failures_and_cli(tmp_path):
     assert html.count("<tr class='failed'>") == 10
     res = CliRunner().invoke(build_app(), ["report", str(tmp_path / "missing")])
     assert res.exit_code == 2 and "not a FORGE run directory" in res.output
+
+
+def test_llm_usage_reads_as_a_sentence():
+    from forge.report.html import tokens_text
+
+    assert tokens_text({}) == "none (offline designer)"
+    assert tokens_text({"total_tokens": 0, "requests": 0}) == "none (offline designer)"
+    line = tokens_text({"total_tokens": 12345, "prompt_tokens": 10000, "completion_tokens": 2345, "requests": 8,
+                        "cache_hits": 2, "latency_s": 61.2})
+    assert line == "12,345 in all (10,000 prompt, 2,345 completion), 8 requests, 2 answered from the cache, 61 s waiting for replies"

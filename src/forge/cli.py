@@ -94,7 +94,7 @@ def tasks_command(as_json: bool = typer.Option(False, "--json", help="Print a JS
 
 @app.command("quickstart")
 def quickstart_command(
-    out: Optional[Path] = typer.Option(None, "--out", help="Run directory (default: runs/quickstart-<time>)."),
+    run_dir: Optional[Path] = typer.Option(None, "--out", help="Run directory (default: runs/quickstart-<time>)."),
     seed: int = typer.Option(0, "--seed", help="Run seed: proposals, island draws and fine-tuning (the prior stays the same)."),
 ) -> None:
     """Evolve rewards for cheetah-run on a small shipped or cached prior: 3 generations, a few minutes."""
@@ -102,10 +102,10 @@ def quickstart_command(
     def run() -> None:
         from forge.quickstart import QuickstartSettings, run_quickstart
 
-        summary = run_quickstart(out, settings=QuickstartSettings(seed=seed), console=console)
+        summary = run_quickstart(run_dir, settings=QuickstartSettings(seed=seed), console=console)
         best = summary["best_fitness_per_generation"]
-        out_line = ", ".join(f"gen {i}: {b:.3f}" if b is not None else f"gen {i}: -" for i, b in enumerate(best))
-        console.print(f"best fitness (forward velocity, m/s) per generation: {out_line}")
+        per_generation = ", ".join(f"gen {i}: {b:.3f}" if b is not None else f"gen {i}: -" for i, b in enumerate(best))
+        console.print(f"best fitness (forward velocity, m/s) per generation: {per_generation}")
         console.print(f"finished in {summary['wall_time_s'] / 60:.1f} min with the {summary['designer']} designer")
         console.print(f"report: [bold]{summary['report']}[/]")
 

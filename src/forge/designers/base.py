@@ -17,9 +17,6 @@ from typing import Any, Protocol, Sequence, runtime_checkable
 
 from forge.tasks.spec import TaskSpec
 
-OPERATORS = ("initial", "mutate", "crossover")
-
-
 @dataclass
 class Proposal:
     """One reward program proposed by a designer (or the reason none could be produced).

@@ -57,12 +57,6 @@ class Database:
         """Every member of every island (a migrant copied to two islands appears twice)."""
         return [m for isl in self.islands for m in isl]
 
-    def unique_members(self) -> list[Member]:
-        seen: dict[str, Member] = {}
-        for m in self.members():
-            seen.setdefault(m.id, m)
-        return list(seen.values())
-
     def size(self) -> int:
         return sum(len(isl) for isl in self.islands)
 

@@ -23,10 +23,6 @@ class Method:
     show_fitness: bool  # no-fitness: the designer never sees fitness values
     description: str
 
-    @property
-    def elite(self) -> bool:
-        return self.single_population
-
 
 METHODS: dict[str, Method] = {
     m.name: m
@@ -54,6 +50,3 @@ def get_method(name: str) -> Method:
     except KeyError:
         raise ConfigError(f"unknown method {name!r}; choose one of {', '.join(METHODS)}") from None
 
-
-def method_names() -> list[str]:
-    return list(METHODS)

@@ -2,7 +2,7 @@
 successor features, optional expert data, and the on-disk artifact downstream adaptation loads."""
 
 from forge.prior.artifact import PriorNotFoundError, SkillPrior
-from forge.prior.buffer import BufferError, EpisodeBuffer, TorchTransitions
+from forge.prior.buffer import EpisodeBufferError, EpisodeBuffer, TorchTransitions
 from forge.prior.config import BUFFER_VARIANTS, PriorConfig
 from forge.prior.coverage import coverage, prior_coverage
 from forge.prior.expert import ExpertDataError, load_expert
@@ -14,7 +14,7 @@ from forge.prior.rnd import RND, explore
 from forge.prior.sf import SFAgent
 
 __all__ = [
-    "Actor", "BUFFER_VARIANTS", "BufferError", "EpisodeBuffer", "ExpertDataError", "FeatureNet", "HILP",
+    "Actor", "BUFFER_VARIANTS", "EpisodeBufferError", "EpisodeBuffer", "ExpertDataError", "FeatureNet", "HILP",
     "PriorConfig", "PriorNotFoundError", "PriorTrainer", "RND", "SFAgent", "SkillPrior", "SuccessorFeatures",
     "TorchTransitions", "collect_episodes", "coverage", "explore", "load_expert", "pretrain", "prior_coverage",
 ]

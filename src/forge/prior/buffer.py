@@ -28,7 +28,7 @@ META_FILE = "buffer.json"
 CORE = ("observations", "next_observations", "actions", "terminated", "truncated", "episode_ids")
 
 
-class BufferError(ForgeError):
+class EpisodeBufferError(ForgeError):
     """A buffer directory is missing, incomplete or inconsistent."""
 
 
@@ -166,7 +166,7 @@ class EpisodeBuffer:
         obs = np.asarray(observations, np.float32).reshape(-1, self.obs_dim)
         t = obs.shape[0]
         if t == 0:
-            raise BufferError("cannot add an empty episode")
+            raise EpisodeBufferError("cannot add an empty episode")
         act = np.asarray(actions, np.float32).reshape(t, self.act_dim)
         nxt = np.asarray(next_observations, np.float32).reshape(t, self.obs_dim)
 
@@ -204,7 +204,7 @@ class EpisodeBuffer:
     def extend(self, other: "EpisodeBuffer") -> None:
         """Append every episode of ``other`` (same dimensions; fields missing there become invalid)."""
         if (other.obs_dim, other.act_dim) != (self.obs_dim, self.act_dim):
-            raise BufferError(
+            raise EpisodeBufferError(
                 f"cannot merge buffers of dims {(other.obs_dim, other.act_dim)} and {(self.obs_dim, self.act_dim)}"
             )
         theirs = other.fields
@@ -227,7 +227,7 @@ class EpisodeBuffer:
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """``n`` row indices drawn uniformly with replacement."""
         if self._n == 0:
-            raise BufferError("cannot sample from an empty buffer")
+            raise EpisodeBufferError("cannot sample from an empty buffer")
         return rng.integers(0, self._n, size=int(n))
 
     def reward_inputs(self, indices: np.ndarray | slice, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
@@ -236,7 +236,7 @@ class EpisodeBuffer:
         names = list(names) if names is not None else list(fields)
         missing = [k for k in names if k not in fields]
         if missing:
-            raise BufferError(f"this buffer stores no reward input {missing}; it stores {sorted(fields)}")
+            raise EpisodeBufferError(f"this buffer stores no reward input {missing}; it stores {sorted(fields)}")
         return {k: np.asarray(fields[k][indices]) for k in names}
 
     def complete_mask(self, names: Sequence[str] | None = None) -> np.ndarray:
@@ -319,7 +319,7 @@ class EpisodeBuffer:
         """Open a saved buffer; with ``mmap`` the arrays are read-only memory maps (copy on first append)."""
         directory = Path(directory)
         if not (directory / META_FILE).is_file():
-            raise BufferError(f"{directory} holds no complete buffer (no {META_FILE}); re-run the phase that writes it")
+            raise EpisodeBufferError(f"{directory} holds no complete buffer (no {META_FILE}); re-run the phase that writes it")
         head = read_json(directory / META_FILE)
         buf = cls(head["obs_dim"], head["act_dim"], {k: tuple(v) for k, v in head["field_shapes"].items()}, capacity=1)
         mode = "r" if mmap else None
@@ -327,7 +327,7 @@ class EpisodeBuffer:
         def load(name: str) -> np.ndarray:
             path = directory / f"{name}.npy"
             if not path.is_file():
-                raise BufferError(f"buffer {directory} lacks {path.name}; the directory is damaged, re-create it")
+                raise EpisodeBufferError(f"buffer {directory} lacks {path.name}; the directory is damaged, re-create it")
             return np.load(path, mmap_mode=mode, allow_pickle=False)
 
         buf._arrays = {k: load(k) for k in CORE}
@@ -335,14 +335,11 @@ class EpisodeBuffer:
         buf._valid = {k: load(f"valid.{k}") for k in buf.field_shapes}
         buf._n = int(head["transitions"])
         if any(a.shape[0] != buf._n for a in [*buf._arrays.values(), *buf._fields.values()]):
-            raise BufferError(f"buffer {directory} has arrays of different lengths; re-create it")
+            raise EpisodeBufferError(f"buffer {directory} has arrays of different lengths; re-create it")
         buf.episode_starts = [int(x) for x in load("episode_starts")]
         buf.episode_sources = list(head["episode_sources"])
         buf.meta = dict(head.get("meta", {}))
         return buf
-
-    def to_torch(self, device: str = "cpu") -> "TorchTransitions":
-        return TorchTransitions.from_buffer(self, device)
 
 
 @dataclass

@@ -74,10 +74,6 @@ class PriorConfig:
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def preset_names(cls) -> tuple[str, ...]:
-        return tuple(PRESETS)
-
-    @classmethod
     def preset(cls, name: str, **overrides: Any) -> "PriorConfig":
         """The named preset with ``overrides`` applied (unknown names raise :class:`ConfigError`)."""
         if name not in PRESETS:

@@ -30,6 +30,22 @@ def _f(x: Any) -> str:
     return "-" if x is None else f"{float(x):.4g}"
 
 
+def tokens_text(usage: dict[str, Any]) -> str:
+    """``{"total_tokens": 1200, "prompt_tokens": 1000, ...}`` as one readable line."""
+    if not usage or not usage.get("total_tokens"):
+        return "none (offline designer)" if not usage or not usage.get("requests") else "0"
+    parts = [f"{int(usage['total_tokens']):,} in all"]
+    if usage.get("prompt_tokens") is not None or usage.get("completion_tokens") is not None:
+        parts[0] += f" ({int(usage.get('prompt_tokens', 0)):,} prompt, {int(usage.get('completion_tokens', 0)):,} completion)"
+    if usage.get("requests"):
+        parts.append(f"{int(usage['requests']):,} requests")
+    if usage.get("cache_hits"):
+        parts.append(f"{int(usage['cache_hits']):,} answered from the cache")
+    if usage.get("latency_s"):
+        parts.append(f"{float(usage['latency_s']):,.0f} s waiting for replies")
+    return ", ".join(parts)
+
+
 def _diff_html(a: str, b: str, name_a: str, name_b: str) -> str:
     lines = []
     for line in difflib.unified_diff(a.splitlines(), b.splitlines(), name_a, name_b, lineterm=""):
@@ -139,7 +155,7 @@ def build_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
         ("env steps (candidates + pretraining)",
          f"{costs.get('total_env_steps', 0):,} ({costs.get('candidate_env_steps', 0):,} + {costs.get('pretraining_env_steps', 0):,})"),
         ("wall time", f"{costs.get('wall_time_s', 0):.0f} s"),
-        ("LLM tokens", ", ".join(f"{k2} {v2:,}" for k2, v2 in tokens.items()) or "0"),
+        ("LLM tokens", tokens_text(tokens)),
         ("failed candidates", costs.get("failed_candidates", 0)),
     ):
         parts.append(f"<tr><th>{escape(k)}</th><td>{escape(str(v))}</td></tr>")
