@@ -209,3 +209,20 @@ def test_cli_version_and_a_narrow_tasks_table_keep_identifiers_whole():
     for ident in ("adroit-door", "AdroitHandDoor-v1", "humanoid-locomotion", "HumanoidStandup-v4", "376/17/1000"):
         assert ident in table.stdout
     assert "fitness: mean forward (x) velocity" in " ".join(table.stdout.split())
+
+
+def test_re_registering_a_task_name_is_never_served_the_old_tasks_sampled_states():
+    from forge.rewards import sample_reward_inputs
+
+    def make(env_id, name="test-resampled"):
+        return tasks.gym_task(name, env_id, fitness=lambda s: 0.0, fitness_description="none")
+
+    try:
+        first = sample_reward_inputs(make("Pendulum-v1"), 8)
+        assert first["observation"].shape == (8, 3)
+        tasks.unregister("test-resampled")
+        again = sample_reward_inputs(tasks.gym_task("test-resampled", "MountainCarContinuous-v0",
+                                                    fitness=lambda s: 0.0, fitness_description="none"), 8)
+        assert again["observation"].shape == (8, 2)  # the new task's states, not the cached pendulum ones
+    finally:
+        tasks.unregister("test-resampled")

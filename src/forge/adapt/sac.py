@@ -100,7 +100,7 @@ def train_sac(
             # a log line, so the latest values are kept here and reported with each chunk
             for key, value in self.model.logger.name_to_value.items():
                 if key.startswith("train/"):
-                    self.losses[key[6:]] = float(value)
+                    self.losses[key.removeprefix("train/")] = float(value)
             self.running += float(self.locals["rewards"][0])
             if self.locals["dones"][0]:
                 self.episode_returns.append(self.running)

@@ -64,5 +64,5 @@ def sf_checkpoint(actor: torch.nn.Module, sf: torch.nn.Module, fit: SkillFit, me
 def load_sf_weights(actor: torch.nn.Module, sf: torch.nn.Module, checkpoint: Checkpoint) -> None:
     if checkpoint.kind != SF_KIND:
         raise ForgeError(f"FORGE fine-tuning continues {SF_KIND!r} checkpoints, but the parent is {checkpoint.kind!r}")
-    actor.load_state_dict({k[6:]: v for k, v in checkpoint.tensors.items() if k.startswith("actor.")})
-    sf.load_state_dict({k[3:]: v for k, v in checkpoint.tensors.items() if k.startswith("sf.")})
+    actor.load_state_dict({k.removeprefix("actor."): v for k, v in checkpoint.tensors.items() if k.startswith("actor.")})
+    sf.load_state_dict({k.removeprefix("sf."): v for k, v in checkpoint.tensors.items() if k.startswith("sf.")})

@@ -19,7 +19,9 @@ import numpy as np
 if TYPE_CHECKING:
     from forge.tasks.spec import TaskSpec
 
-_CACHE: dict[tuple[str, int, int], dict[str, np.ndarray]] = {}
+# (task name, n, seed, registry version) -> samples; registering or removing a task bumps the
+# version, so a task re-registered under the same name is never served the old task's states
+_CACHE: dict[tuple[str, int, int, int], dict[str, np.ndarray]] = {}
 MAX_STEPS_PER_STATE = 64
 
 
@@ -32,7 +34,9 @@ def sample_reward_inputs(task: "TaskSpec", n: int, seed: int = 0) -> dict[str, n
     """
     if n <= 0:
         raise ValueError(f"n must be positive, got {n}")
-    key = (task.name, int(n), int(seed))
+    from forge.tasks.registry import registry_version
+
+    key = (task.name, int(n), int(seed), registry_version())
     cached = _CACHE.get(key)
     if cached is not None:
         return dict(cached)

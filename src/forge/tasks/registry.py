@@ -18,6 +18,14 @@ _USER_TASKS: dict[str, TaskSpec] = {}
 _USER_EMBODIMENTS: dict[str, Embodiment] = {}
 
 
+_VERSION = 0  # bumped by every register / unregister, so caches keyed by task name can tell
+
+
+def registry_version() -> int:
+    """A counter that changes whenever a task is registered or removed (caches keyed by name use it)."""
+    return _VERSION
+
+
 def register(spec: TaskSpec, embodiment: Embodiment | None = None, overwrite: bool = False) -> TaskSpec:
     """Make a user task available by name to every command and library call in this process.
 
@@ -32,13 +40,17 @@ def register(spec: TaskSpec, embodiment: Embodiment | None = None, overwrite: bo
         _USER_EMBODIMENTS[embodiment.name] = embodiment
     elif spec.embodiment not in BUILTIN_EMBODIMENTS and spec.embodiment not in _USER_EMBODIMENTS:
         raise ForgeError(f"task {spec.name!r} needs embodiment {spec.embodiment!r}; register it with register(spec, embodiment=...)")
+    global _VERSION
     _USER_TASKS[spec.name] = spec
+    _VERSION += 1
     return spec
 
 
 def unregister(name: str) -> None:
     """Remove a user task (built-in tasks cannot be removed)."""
+    global _VERSION
     _USER_TASKS.pop(name, None)
+    _VERSION += 1
 
 
 def task_names() -> list[str]:
