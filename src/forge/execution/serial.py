@@ -8,6 +8,7 @@ worker is killed, that one candidate is recorded as failed, and a fresh worker t
 
 from __future__ import annotations
 
+import atexit
 import logging
 import multiprocessing as mp
 import os
@@ -85,6 +86,16 @@ def _worker_main(conn: Any, trainer: str | Trainer, prior_dir: str | None, devic
             return
 
 
+_LIVE: "set[SerialExecutor]" = set()  # executors not closed yet (close() removes its own)
+
+
+@atexit.register
+def _kill_live_workers() -> None:
+    """At interpreter exit, no candidate worker outlives the driver (one hook for every executor)."""
+    for executor in list(_LIVE):
+        executor._kill()
+
+
 class SerialExecutor:
     """Runs candidates one after another in a child process (see the module docstring).
 
@@ -127,9 +138,7 @@ class SerialExecutor:
         self._ctx = mp.get_context("spawn")
         self._proc: Any = None
         self._conn: Any = None
-        import atexit
-
-        atexit.register(self._kill)  # the worker is not a daemon, so make sure it never outlives us
+        _LIVE.add(self)  # the worker is not a daemon: one exit hook kills every live executor's worker
 
     # --- worker lifecycle --------------------------------------------------------------------
     def _log_tail(self, lines: int = 15) -> str:
@@ -172,6 +181,7 @@ class SerialExecutor:
             except (BrokenPipeError, OSError):
                 pass
         self._kill()
+        _LIVE.discard(self)
         if self.log_path is not None and not self._keep_log and os.path.exists(self.log_path):
             os.unlink(self.log_path)
 
