@@ -107,6 +107,17 @@ def test_experiment_runs_every_cell_as_a_run_directory_and_aggregates(tmp_path):
     costs = {row["group"]: row for row in cost_rows(sp, results)}
     assert costs["r10"]["candidate_env_steps"] == 2 * 3 * 500  # generations x population x budget
     assert costs["forge-island"]["candidate_env_steps"] == 2 * 3 * 50
+    # a cell that has not finished is left out of the statistics (its best so far would score too low)
+    from forge.io import atomic_write_json, read_json
+    from forge.report.experiment_html import analyse
+
+    state_path = root / "r10" / "default" / "seed-1" / "state.json"
+    saved = read_json(state_path)
+    atomic_write_json(state_path, {**saved, "status": "interrupted"})
+    partial = analyse(root, reps=200)
+    assert len(partial["scores"]["r10"]) == 1 and len(partial["scores"]["forge-island"]) == 2
+    assert {r.cell.path for r in partial["every"]} >= {"r10/default/seed-1"}
+    atomic_write_json(state_path, saved)
     # a second start of the same grid redoes nothing; another grid in the same place is refused
     before = {s.cell.path: (root / s.cell.path / "state.json").stat().st_mtime_ns for s in states}
     run_experiment(spec(settings=(*TINY, "r10:budget=500")), root)

@@ -41,15 +41,16 @@ def _img(images: Mapping[str, bytes], name: str, alt: str) -> str:
 
 def analyse(root: str | Path, reps: int = 2000, seed: int = 0) -> dict[str, Any]:
     """Every number of the report, computed from the cells on disk (deterministic bootstrap)."""
-    spec, results = res.collect(root)
+    spec, every = res.collect(root)
+    results = [r for r in every if r.status == "finished"]  # a run still going would score too low
     if not results:
-        raise ForgeError(f"no cell of {root} has finished a generation yet; run or resume the experiment first")
+        raise ForgeError(f"no cell of {root} has finished yet; run or resume the experiment first")
     scores = res.final_scores(spec, results)
     estimates = stats.aggregate_estimates(scores, reps=reps, seed=seed)
     pairs = {f"{a} > {b}": stats.probability_of_improvement(scores[a], scores[b], reps=reps, seed=seed)
              for a, b in permutations(scores, 2)}
-    return {"spec": spec, "results": results, "scores": scores, "estimates": estimates, "improvement": pairs,
-            "costs": res.cost_rows(spec, results)}
+    return {"spec": spec, "results": results, "every": every, "scores": scores, "estimates": estimates,
+            "improvement": pairs, "costs": res.cost_rows(spec, results)}
 
 
 def build_experiment_report(root: str | Path, out: str | Path | None = None, reps: int = 2000) -> Path:
@@ -73,7 +74,7 @@ def build_experiment_report(root: str | Path, out: str | Path | None = None, rep
         write_figure(data, fig_dir / name)
 
     cells = spec.cells()
-    done = sum(r.status == "finished" for r in results)
+    done = len(results)
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>FORGE experiment · {escape(spec.task)}</title>"
              f"<style>{CSS}.ci{{color:#666;font-size:11px}}figure{{margin:1em 0}}figcaption{{font-size:12px;color:#555}}"
              "</style></head><body>"
@@ -89,7 +90,8 @@ def build_experiment_report(root: str | Path, out: str | Path | None = None, rep
         ("cells finished", f"{done} / {len(cells)}"),
     ):
         parts.append(f"<tr><th>{escape(k)}</th><td>{escape(str(v))}</td></tr>")
-    parts.append("</table><p>Scores are each run's final cumulative best fitness. Intervals are 95 % "
+    parts.append("</table><p>Scores are each finished run's final cumulative best fitness (cells still "
+                 "running or not started are listed under Cells and left out of every statistic). Intervals are 95 % "
                  "stratified-bootstrap confidence intervals (rliable); the IQM of fewer than four runs trims "
                  "nothing and equals the mean.</p></section>")
 
@@ -133,9 +135,9 @@ def build_experiment_report(root: str | Path, out: str | Path | None = None, rep
 
     from forge.report.html import build_report
 
-    for r in results:  # each cell's own page, linked from the table below
+    for r in a["every"]:  # each cell's own page, linked from the table below
         build_report(store.cell_dir(r.cell))
-    by_path = {r.cell.path: r for r in results}
+    by_path = {r.cell.path: r for r in a["every"]}
     parts.append("<section id='cells'><h2>Cells</h2><table><tr><th>cell</th><th>status</th>"
                  "<th>best per generation</th><th>final</th><th>report</th></tr>")
     for cell in cells:
@@ -146,7 +148,7 @@ def build_experiment_report(root: str | Path, out: str | Path | None = None, rep
                      f"<td>{', '.join(_f(x) for x in r.best_per_generation) if r else '-'}</td>"
                      f"<td>{_f(r.final) if r else '-'}</td><td>{link}</td></tr>")
     parts.append("</table></section>")
-    studies = [dict(row, cell=r.cell.path) for r in results for row in study_rows(store.cell_dir(r.cell))]
+    studies = [dict(row, cell=r.cell.path) for r in a["every"] for row in study_rows(store.cell_dir(r.cell))]
     if studies:
         parts.append("<section id='studies'><h2>Studies on the cells</h2><p><code>forge replay</code> and "
                      "<code>forge retrain-best</code> results found in the cells' run directories.</p>")
@@ -160,6 +162,6 @@ def build_experiment_report(root: str | Path, out: str | Path | None = None, rep
         "probability_of_improvement": {k: e.to_dict() for k, e in a["improvement"].items()},
         "costs": a["costs"],
         "cells": {r.cell.path: {"status": r.status, "best_per_generation": list(r.best_per_generation),
-                                "best_so_far": list(r.best_so_far), "env_steps": list(r.env_steps)} for r in results},
+                                "best_so_far": list(r.best_so_far), "env_steps": list(r.env_steps)} for r in a["every"]},
     })
     return html_path
