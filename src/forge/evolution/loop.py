@@ -371,6 +371,7 @@ class Evolution:
         self._owns_executor = executor is None
         self._trainer = trainer
         self._task: Any = None
+        self._adapt: Any = None  # the resolved AdaptConfig, built on first use
 
     # lazily built parts
     @property
@@ -436,7 +437,6 @@ class Evolution:
             self.store.write_config(resolved_config_dict(self.config, adapt))
             state = self._initial_state()
         self._wall_before = float(state.get("wall_time_s", 0.0))
-        self._adapt = None
         # a kill between writing generations.json and state.json leaves one summary too many
         history = [h for h in self.store.read_generations() if int(h["generation"]) < int(state["generation"])]
         self.observer.run_start(self.config, self.store.root, int(state["generation"]))
