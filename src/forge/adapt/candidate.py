@@ -27,6 +27,7 @@ class CandidateResult:
     env_steps: int = 0
     wall_time_s: float = 0.0
     error: str | None = None
+    attempts: int = 1  # > 1 when the executor trained it again after losing a worker or node
 
     @property
     def ok(self) -> bool:

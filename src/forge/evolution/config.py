@@ -62,10 +62,13 @@ class ExecutorConfig:
     torch_threads: int | None = None  # None: cpus_per_candidate (a candidate holds that many cores, serial or ray)
     device: str | None = None  # None: cuda when available, else cpu
     fresh_process: bool = False  # serial: a new child process for every candidate
+    infra_retries: int = 2  # ray: times a candidate is trained again after its worker or node was lost
 
     def __post_init__(self) -> None:
         if self.kind not in ("serial", "ray"):
             raise ConfigError(f"unknown executor {self.kind!r}; choose serial or ray")
+        if int(self.infra_retries) < 0:
+            raise ConfigError(f"executor.infra_retries must be 0 or more, got {self.infra_retries}")
         if self.cpus_per_candidate <= 0 or self.gpus_per_candidate < 0:
             raise ConfigError("executor.cpus_per_candidate must be positive and gpus_per_candidate non-negative")
 

@@ -146,6 +146,7 @@ class RunStore:
                 "env_steps": int(result.env_steps),
                 "wall_time_s": float(result.wall_time_s),
                 "has_checkpoint": result.checkpoint is not None,
+                "attempts": int(result.attempts),
             },
         )
 

@@ -56,6 +56,7 @@ class RichObserver(LoopObserver):
         self.t0 = time.monotonic()
         self.best: float | None = None
         self.failed = 0
+        self.retried = 0
 
     def _render(self) -> Group:
         elapsed = max(1e-6, time.monotonic() - self.t0)
@@ -65,6 +66,7 @@ class RichObserver(LoopObserver):
             ("running ", "bold"), f"{len(self.running)}  ",
             ("done ", "bold"), f"{self.done}/{self.total}  ",
             ("failed ", "bold"), f"{self.failed}  ",
+            *((("retried ", "bold"), f"{self.retried}  ") if self.retried else ()),
             ("steps/s ", "bold"), f"{steps / elapsed:,.0f}  ",
             ("best so far ", "bold"), _f(self.best),
         )
@@ -85,6 +87,8 @@ class RichObserver(LoopObserver):
         self._refresh()
 
     def candidate_event(self, kind: str, ident: str, steps: int) -> None:
+        if kind == "retry":  # its worker or node was lost; it trains again from the start
+            self.retried += 1
         self.running[ident] = steps
         self._refresh()
 

@@ -20,6 +20,8 @@ from forge.execution.jobs import DEFAULT_TRAINER, CandidateJob, Trainer, load_pr
 log = logging.getLogger(__name__)
 
 
+logger = logging.getLogger(__name__)
+
 class RayUnavailableError(ForgeError):
     """Ray cannot be imported or the cluster cannot be reached."""
 
@@ -52,6 +54,18 @@ def _task_body(job: CandidateJob, trainer: str | Trainer, prior: Any, events: An
             events.report.remote("progress", job.id, int(steps))
 
     return run_job(job, trainer, prior, progress)
+
+
+def is_infrastructure_failure(exc: BaseException) -> bool:
+    """A worker process that died, a node that left, an object the store lost: the machine failed, not
+    the candidate. A reward that raises returns a failure payload instead, and a time-out is the
+    driver's own decision, so neither ever reaches here as one of these."""
+    import ray.exceptions as rex
+
+    kinds = tuple(getattr(rex, name) for name in (
+        "WorkerCrashedError", "NodeDiedError", "ObjectLostError", "OwnerDiedError", "LocalRayletDiedError",
+        "ActorDiedError", "ObjectReconstructionFailedError") if hasattr(rex, name))
+    return isinstance(exc, kinds) and not isinstance(exc, getattr(rex, "OutOfMemoryError", ()))
 
 
 class _Events:
@@ -87,6 +101,7 @@ class RayExecutor:
         local_num_cpus: int | None = None,
         prior_loader: Callable[[str, str], Any] | None = None,
         max_retries: int = 0,
+        infra_retries: int = 2,
     ) -> None:
         self.ray = _import_ray()
         self.trainer = trainer
@@ -97,6 +112,7 @@ class RayExecutor:
         self.torch_threads = torch_threads
         self.prior_loader = prior_loader or load_prior
         self.max_retries = max_retries
+        self.infra_retries = int(infra_retries)
         self._owns_ray = False
         if not self.ray.is_initialized():
             try:
@@ -128,11 +144,17 @@ class RayExecutor:
         prior = self._prior() if any(j.uses_prior for j in jobs) else None
         opts = {"num_cpus": self.num_cpus, "num_gpus": self.num_gpus, "max_retries": self.max_retries}
         pending: dict[Any, CandidateJob] = {}
-        for job in jobs:
+        attempts: dict[str, int] = {}
+
+        def submit(job: CandidateJob) -> None:
+            attempts[job.id] = attempts.get(job.id, 0) + 1
             ref = self._remote.options(**opts).remote(
                 job, self.trainer, prior if job.uses_prior else None, self._events, self.torch_threads
             )
             pending[ref] = job
+
+        for job in jobs:
+            submit(job)
         started: dict[str, float] = {}
 
         def drain() -> None:
@@ -148,7 +170,17 @@ class RayExecutor:
                 drain()
                 for ref in done:
                     job = pending.pop(ref)
-                    on_result(job, self._collect(ref, job, started))
+                    result, lost = self._collect(ref, job, started, attempts[job.id])
+                    if lost is not None and attempts[job.id] <= self.infra_retries:
+                        # the machine failed, not the reward: train the same job again elsewhere
+                        logger.warning("candidate %s lost its worker (%s); retrying (attempt %d)", job.id, lost,
+                                       attempts[job.id] + 1)
+                        started.pop(job.id, None)
+                        submit(job)
+                        if on_event:
+                            on_event("retry", job.id, 0)
+                        continue
+                    on_result(job, result)
                 if self.timeout_s is not None:
                     now = time.monotonic()
                     for ref, job in list(pending.items()):
@@ -166,15 +198,23 @@ class RayExecutor:
                 ray.cancel(ref, force=True)
             raise
 
-    def _collect(self, ref: Any, job: CandidateJob, started: dict[str, float]) -> CandidateResult:
+    def _collect(self, ref: Any, job: CandidateJob, started: dict[str, float], attempt: int) -> tuple[CandidateResult, str | None]:
+        """The job's result, and the name of the infrastructure failure that lost it (None otherwise)."""
         try:
-            return payload_to_result(self.ray.get(ref))
+            result = payload_to_result(self.ray.get(ref))
         except Exception as exc:  # noqa: BLE001 - worker crash, OOM kill, node loss: that candidate fails
             t0 = started.get(job.id)
-            return CandidateResult.failure(
-                f"the candidate's Ray task failed ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})",
+            lost = type(exc).__name__ if is_infrastructure_failure(exc) else None
+            tried = f" after {attempt} attempts" if attempt > 1 else ""
+            result = CandidateResult.failure(
+                f"the candidate's Ray task failed{tried} ({type(exc).__name__}: "
+                f"{str(exc).splitlines()[0] if str(exc) else ''})",
                 wall_time_s=0.0 if t0 is None else time.monotonic() - t0,
             )
+            result.attempts = attempt
+            return result, lost
+        result.attempts = attempt
+        return result, None
 
     def close(self) -> None:
         if self._events is not None:

@@ -79,6 +79,10 @@ def train(
         os._exit(3)
     if "synthetic: hang" in reward_source:
         time.sleep(10_000)
+    once = re.search(r"synthetic: lose-worker-once (\S+)", reward_source)
+    if once and not os.path.exists(once.group(1)):  # stands in for a machine failure, the first time only
+        open(once.group(1), "w").close()
+        os._exit(9)
     start = time.perf_counter()
     work = int(cfg.get("work_per_step", 0))
     chunks = 10
