@@ -170,8 +170,9 @@ def payload_to_result(payload: Mapping[str, Any]) -> CandidateResult:
     if error is not None:
         fitness = 0.0
     metrics = dict(payload.get("metrics") or {})
-    if "worker_pid" in payload:
-        metrics.setdefault("worker_pid", payload["worker_pid"])
+    for key in ("worker_pid", "worker_node"):
+        if key in payload:
+            metrics.setdefault(key, payload[key])
     return CandidateResult(
         fitness=fitness,
         checkpoint=Checkpoint.from_bytes(ckpt) if ckpt is not None and error is None else None,

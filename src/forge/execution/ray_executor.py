@@ -44,16 +44,24 @@ def _task_body(job: CandidateJob, trainer: str | Trainer, prior: Any, events: An
     # the learner puts the prior on its own device (SFFineTuner calls prior.to), so nothing moves here
     # Wait for the start report to land: the driver's time limit counts from it, and a worker that
     # dies later (a crashing candidate) may take unsent async calls with it.
-    ray.get(events.report.remote("start", job.id, 0))
+    try:
+        ray.get(events.report.remote("start", job.id, 0))
+    except Exception:  # noqa: BLE001 - progress reports are best effort; losing them never fails a candidate
+        pass
     last = [0.0]
 
     def progress(steps: int) -> None:
         now = time.monotonic()
         if now - last[0] >= 0.5:
             last[0] = now
-            events.report.remote("progress", job.id, int(steps))
+            try:
+                events.report.remote("progress", job.id, int(steps))
+            except Exception:  # noqa: BLE001
+                pass
 
-    return run_job(job, trainer, prior, progress)
+    payload = run_job(job, trainer, prior, progress)
+    payload["worker_node"] = ray.get_runtime_context().get_node_id()  # where it ran, for the record
+    return payload
 
 
 def is_infrastructure_failure(exc: BaseException) -> bool:
@@ -140,7 +148,7 @@ class RayExecutor:
     def run(self, jobs: Sequence[CandidateJob], on_result: ResultCallback, on_event: EventCallback | None = None) -> None:
         ray = self.ray
         if self._events is None:
-            self._events = ray.remote(num_cpus=0)(_Events).remote()
+            self._events = self._new_events()
         prior = self._prior() if any(j.uses_prior for j in jobs) else None
         opts = {"num_cpus": self.num_cpus, "num_gpus": self.num_gpus, "max_retries": self.max_retries}
         pending: dict[Any, CandidateJob] = {}
@@ -158,7 +166,13 @@ class RayExecutor:
         started: dict[str, float] = {}
 
         def drain() -> None:
-            for kind, ident, steps in ray.get(self._events.drain.remote()):
+            try:
+                items = ray.get(self._events.drain.remote())
+            except Exception as exc:  # noqa: BLE001 - the reports actor went with a node; progress is best effort
+                logger.warning("progress reports were lost (%s); starting a new collector", type(exc).__name__)
+                self._events = self._new_events()
+                return
+            for kind, ident, steps in items:
                 if kind == "start":
                     started.setdefault(ident, time.monotonic())
                 if on_event:
@@ -197,6 +211,14 @@ class RayExecutor:
             for ref in pending:
                 ray.cancel(ref, force=True)
             raise
+
+    def _new_events(self) -> Any:
+        """The progress collector, pinned to the driver's node so losing another node cannot take it."""
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        here = self.ray.get_runtime_context().get_node_id()
+        return self.ray.remote(num_cpus=0)(_Events).options(
+            scheduling_strategy=NodeAffinitySchedulingStrategy(node_id=here, soft=True)).remote()
 
     def _collect(self, ref: Any, job: CandidateJob, started: dict[str, float], attempt: int) -> tuple[CandidateResult, str | None]:
         """The job's result, and the name of the infrastructure failure that lost it (None otherwise)."""

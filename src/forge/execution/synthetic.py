@@ -56,6 +56,25 @@ def _cpu_work(units: int, size: int) -> float:
     return float(x.sum())
 
 
+def _trace_running() -> Any:
+    """With ``FORGE_SYNTHETIC_TRACE_DIR`` set, a file named by this process holds the Ray node it runs
+    on until training ends, so a test can take that node away mid-candidate."""
+    folder = os.environ.get("FORGE_SYNTHETIC_TRACE_DIR")
+    if not folder:
+        return None
+    from pathlib import Path
+
+    try:
+        import ray
+
+        node = ray.get_runtime_context().get_node_id() if ray.is_initialized() else "local"
+    except ImportError:
+        node = "local"
+    path = Path(folder) / f"{os.getpid()}.running"
+    path.write_text(node)
+    return path
+
+
 def train(
     task: Any,
     reward_source: str,
@@ -84,12 +103,15 @@ def train(
         open(once.group(1), "w").close()
         os._exit(9)
     start = time.perf_counter()
+    trace = _trace_running()  # tests of machine failures need to know where a candidate is running
     work = int(cfg.get("work_per_step", 0))
     chunks = 10
     for c in range(chunks):
         _cpu_work(work * budget // chunks, int(cfg.get("matrix", 64)))
         if progress is not None:
             progress((c + 1) * budget // chunks)
+    if trace is not None:
+        trace.unlink(missing_ok=True)
     w = weight_of(reward_source)
     skill_in = float(init.tensors["skill"].reshape(-1)[0]) if init is not None else 0.0
     digest = hashlib.sha256(f"{reward_source}|{seed}".encode()).digest()
