@@ -245,3 +245,23 @@ def test_real_learners_in_an_experiment_and_the_studies_over_its_cell(tmp_path):
 
     stage = cell / "studies" / "retrain-best" / "prior-100-seed-0" / "individuals" / "s00" / "checkpoint"
     assert Checkpoint.load(stage).kind == "forge-sf"
+
+
+def test_a_crash_inside_one_cell_is_recorded_and_the_grid_goes_on(tmp_path, monkeypatch):
+    import forge.experiment.runner as runner
+
+    real = runner.run_cell
+
+    def flaky(spec_, cell, root, **kw):
+        if cell.path == "forge-island/default/seed-1":
+            raise RuntimeError("the local Ray node missed its heartbeats")
+        return real(spec_, cell, root, **kw)
+
+    monkeypatch.setattr(runner, "run_cell", flaky)
+    with pytest.raises(ExperimentIncomplete, match="1 of 4 cells"):
+        run_experiment(spec(), tmp_path / "E")
+    by = {s.cell.path: s for s in cell_states(tmp_path / "E")}
+    assert by["forge-island/default/seed-1"].status == "failed" and "heartbeats" in by["forge-island/default/seed-1"].error
+    assert sum(s.status == "finished" for s in by.values()) == 3
+    monkeypatch.setattr(runner, "run_cell", real)
+    assert all(s.status == "finished" for s in run_experiment(spec(), tmp_path / "E"))  # resume retries it

@@ -99,6 +99,9 @@ def run_experiment(
             except ForgeError as exc:
                 errors[cell.path] = str(exc)
                 store.write_errors(errors)
+            except Exception:  # noqa: BLE001 - a crash inside one cell (a lost Ray node, a bug) costs that cell only
+                errors[cell.path] = traceback.format_exc(limit=8)
+                store.write_errors(errors)
             finally:
                 if cell_observer is not None and hasattr(cell_observer, "stop"):
                     cell_observer.stop()
