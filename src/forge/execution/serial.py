@@ -165,7 +165,7 @@ class SerialExecutor:
         self._conn = parent
 
     def _kill(self) -> None:
-        if self._proc is not None:
+        if self._proc is not None and self._proc.pid is not None:  # a process that never started has no pid
             if self._proc.is_alive():
                 self._proc.kill()
             self._proc.join(timeout=10)
