@@ -139,18 +139,14 @@ def register(app: typer.Typer) -> None:
             None, "--generations", help="Run to this many generations in all (extends a finished run: post-peak study)."),
     ) -> None:
         """Continue a run without redoing finished individuals or re-asking the designer."""
-        from forge.evolution.resume import resume_run
+        from forge.evolution.resume import executor_overrides, resume_run
         from forge.evolution.view import RichObserver
 
         def go() -> None:
-            over: dict[str, Any] = {}
-            if executor:
-                over["kind"] = executor
-            if ray_address:
-                over.update(kind="ray", ray_address=ray_address)
             observer = RichObserver(console)
             try:
-                resume_run(run, observer=observer, executor_overrides=over or None, generations=generations)
+                resume_run(run, observer=observer, executor_overrides=executor_overrides(executor, ray_address),
+                           generations=generations)
             finally:
                 observer.stop()
             console.print(f"run directory: {run}   (report: forge report {run})")

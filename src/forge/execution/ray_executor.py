@@ -20,8 +20,6 @@ from forge.execution.jobs import DEFAULT_TRAINER, CandidateJob, Trainer, load_pr
 log = logging.getLogger(__name__)
 
 
-logger = logging.getLogger(__name__)
-
 class RayUnavailableError(ForgeError):
     """Ray cannot be imported or the cluster cannot be reached."""
 
@@ -169,7 +167,7 @@ class RayExecutor:
             try:
                 items = ray.get(self._events.drain.remote())
             except Exception as exc:  # noqa: BLE001 - the reports actor went with a node; progress is best effort
-                logger.warning("progress reports were lost (%s); starting a new collector", type(exc).__name__)
+                log.warning("progress reports were lost (%s); starting a new collector", type(exc).__name__)
                 self._events = self._new_events()
                 return
             for kind, ident, steps in items:
@@ -187,7 +185,7 @@ class RayExecutor:
                     result, lost = self._collect(ref, job, started, attempts[job.id])
                     if lost is not None and attempts[job.id] <= self.infra_retries:
                         # the machine failed, not the reward: train the same job again elsewhere
-                        logger.warning("candidate %s lost its worker (%s); retrying (attempt %d)", job.id, lost,
+                        log.warning("candidate %s lost its worker (%s); retrying (attempt %d)", job.id, lost,
                                        attempts[job.id] + 1)
                         started.pop(job.id, None)
                         submit(job)
@@ -222,6 +220,7 @@ class RayExecutor:
 
     def _collect(self, ref: Any, job: CandidateJob, started: dict[str, float], attempt: int) -> tuple[CandidateResult, str | None]:
         """The job's result, and the name of the infrastructure failure that lost it (None otherwise)."""
+        lost = None
         try:
             result = payload_to_result(self.ray.get(ref))
         except Exception as exc:  # noqa: BLE001 - worker crash, OOM kill, node loss: that candidate fails
@@ -233,10 +232,8 @@ class RayExecutor:
                 f"{str(exc).splitlines()[0] if str(exc) else ''})",
                 wall_time_s=0.0 if t0 is None else time.monotonic() - t0,
             )
-            result.attempts = attempt
-            return result, lost
         result.attempts = attempt
-        return result, None
+        return result, lost
 
     def close(self) -> None:
         if self._events is not None:

@@ -130,7 +130,7 @@ def cost_rows(spec: ExperimentSpec, results: list[CellResult]) -> list[dict[str,
             "total_env_steps": mean("total_env_steps"),
             "wall_time_s": mean("wall_time_s"),
             "llm_tokens": float(np.mean([float((x.get("llm_tokens") or {}).get("total_tokens", 0)) for x in c])),
-            "failed_candidates": float(np.mean([float(x.get("failed_candidates", 0)) for x in c])),
+            "failed_candidates": mean("failed_candidates"),
         })
     return rows
 

@@ -32,15 +32,18 @@ def run_cell(spec: ExperimentSpec, cell: Cell, root: str | Path, *, observer: An
     run_evolution(spec.run_config(cell), ExperimentStore(root).cell_dir(cell), observer=observer, trainer=trainer)
 
 
+def error_text(exc: Exception) -> str:
+    """What ``cells.json`` records of a cell's failure: FORGE's own sentence, or the traceback of a crash."""
+    return str(exc) if isinstance(exc, ForgeError) else traceback.format_exc(limit=8)
+
+
 def _remote_cell(spec_dict: dict[str, Any], cell: Cell, root: str) -> str | None:
     """Body of a Ray cell task: None when the cell finished, else the error text."""
     try:
         run_cell(ExperimentSpec.from_dict(spec_dict), cell, root)
         return None
-    except ForgeError as exc:
-        return str(exc)
-    except Exception:  # noqa: BLE001 - a cell's crash is reported, never lost
-        return traceback.format_exc(limit=5)
+    except Exception as exc:  # noqa: BLE001 - a cell's crash is reported, never lost
+        return error_text(exc)
 
 
 # ------------------------------------------------------------------------------------ the grid
@@ -78,9 +81,8 @@ def run_experiment(
             raise ConfigError(
                 f"{store.root} holds another experiment; continue it with `forge experiment resume {store.root}` "
                 "or pick another --out")
-    spec.check()
+    generations = {path: config.evolution.generations for path, config in spec.check().items()}
     store.write_spec(spec)
-    generations = {c.path: spec.run_config(c).evolution.generations for c in spec.cells()}
     cells = spec.cells()
     todo = [c for c in cells if store.state(c).status != "finished"]
     observer.experiment_start(spec, store.root, todo)
@@ -96,11 +98,8 @@ def run_experiment(
                 run_cell(spec, cell, store.root, observer=cell_observer, trainer=trainer)
             except Interrupted:
                 raise  # Ctrl-C: the cell saved its progress; the whole experiment stops here
-            except ForgeError as exc:
-                errors[cell.path] = str(exc)
-                store.write_errors(errors)
-            except Exception:  # noqa: BLE001 - a crash inside one cell (a lost Ray node, a bug) costs that cell only
-                errors[cell.path] = traceback.format_exc(limit=8)
+            except Exception as exc:  # noqa: BLE001 - a crash inside one cell (a lost Ray node, a bug) costs that cell only
+                errors[cell.path] = error_text(exc)
                 store.write_errors(errors)
             finally:
                 if cell_observer is not None and hasattr(cell_observer, "stop"):

@@ -108,8 +108,10 @@ class ExperimentSpec:
             config_file=Path(self.config_file) if self.config_file else None, task_files=list(self.task_files),
         )
 
-    def check(self) -> None:
-        """Build every cell's configuration now, so a typo fails before the first cell runs."""
+    def check(self) -> dict[str, Any]:
+        """Build every cell's configuration now, so a typo fails before the first cell runs; return them
+        by cell path."""
+        configs = {}
         for cell in self.cells():
             try:
                 config = self.run_config(cell)
@@ -121,6 +123,8 @@ class ExperimentSpec:
                     f"cell {cell.path} trains its candidates on Ray, and --cell-workers {self.cell_workers} runs cells "
                     "as Ray tasks: use one or the other (cells in parallel with serial candidates inside, or one "
                     "cell at a time with executor.kind=ray)")
+            configs[cell.path] = config
+        return configs
 
     # ---------------------------------------------------------------- storage
     def to_dict(self) -> dict[str, Any]:

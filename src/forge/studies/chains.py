@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from forge.adapt.candidate import CandidateResult
+from forge.adapt.sf_checkpoint import SF_KIND
 from forge.evolution.config import RunConfig
 from forge.evolution.store import RunStore
 from forge.execution.jobs import CandidateJob
@@ -107,7 +108,7 @@ def run_chains(
     owns = executor is None
     if owns:
         longest = max((s.budget for c in chains for s in c.stages), default=config.evolution.budget)
-        executor = build_executor(config, budget=longest, uses_prior=any(c.learner == "forge-sf" for c in chains))
+        executor = build_executor(config, budget=longest, uses_prior=any(c.learner == SF_KIND for c in chains))
     try:
         while True:
             jobs: list[tuple[CandidateJob, Chain, int]] = []
@@ -122,7 +123,7 @@ def run_chains(
                 job = CandidateJob(
                     id=f"{chain.name}.{chain.stage_id(k)}", task=config.task, reward_source=stage.source,
                     budget=stage.budget, learner=chain.learner, seed=stage_seed(chain.seed, k), adapt_config=adapt,
-                    init=init, uses_prior=chain.learner == "forge-sf", task_options=dict(config.task_options),
+                    init=init, uses_prior=chain.learner == SF_KIND, task_options=dict(config.task_options),
                     task_files=tuple(config.task_files))
                 jobs.append((job, chain, k))
             if not jobs:

@@ -23,15 +23,6 @@ def _ints(text: Optional[str], what: str) -> Optional[list[int]]:
         raise ConfigError(f"{what} must be comma-separated integers, got {text!r}") from None
 
 
-def _where(executor: Optional[str], ray_address: Optional[str]) -> dict[str, Any] | None:
-    over: dict[str, Any] = {}
-    if executor:
-        over["kind"] = executor
-    if ray_address:
-        over.update(kind="ray", ray_address=ray_address)
-    return over or None
-
-
 def _print_stage(chain: Any, k: int, result: Any) -> None:
     fit = f"[red]failed[/] {result.error.splitlines()[0][:120]}" if result.error else f"fitness {result.fitness:.4g}"
     console.print(f"{chain.name} stage {k + 1}/{len(chain.stages)} ({chain.stages[k].reward_id}, "
@@ -50,6 +41,7 @@ def print_summary(summary: dict[str, Any], title: str) -> None:
 
 def register(app: typer.Typer) -> None:
     from forge.console import guard
+    from forge.evolution.resume import executor_overrides
     from forge.experiment.spec import parse_seeds
 
     @app.command("replay")
@@ -67,7 +59,7 @@ def register(app: typer.Typer) -> None:
         def go() -> None:
             modes = [m.strip() for m in mode.split(",") if m.strip()]
             summary = replay(run, modes, parse_seeds(seeds), _ints(indices, "--indices"), on_stage=_print_stage,
-                             executor_overrides=_where(executor, ray_address))
+                             executor_overrides=executor_overrides(executor, ray_address))
             print_summary(summary, f"replay of {summary['winner']} ({' -> '.join(summary['sequence'])}), "
                                    f"{summary['total_env_steps']:,} env steps per chain")
             console.print(f"summary: {Path(run) / 'studies' / 'replay' / 'summary.json'}")
@@ -89,7 +81,7 @@ def register(app: typer.Typer) -> None:
 
         def go() -> None:
             summary = retrain_best(run, _ints(budgets, "--budgets") or [], init, parse_seeds(seeds), prior=prior,
-                                   on_stage=_print_stage, executor_overrides=_where(executor, ray_address))
+                                   on_stage=_print_stage, executor_overrides=executor_overrides(executor, ray_address))
             print_summary(summary, f"retraining {summary['reward']}")
             console.print(f"summary: {Path(run) / 'studies' / 'retrain-best' / 'summary.json'}")
 

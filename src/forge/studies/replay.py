@@ -84,11 +84,7 @@ def replay(
     on_stage: Callable[..., None] | None = None, executor_overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) a replay study of ``run_dir``; return and store its summary."""
-    import dataclasses
-
-    config = load_run_config(run_dir)
-    if executor_overrides:
-        config = dataclasses.replace(config, executor=dataclasses.replace(config.executor, **executor_overrides))
+    config = load_run_config(run_dir, executor_overrides)
     sequence = winning_sequence(run_dir)
     chains = replay_chains(sequence, config.evolution.budget, modes, seeds, config.method.learner, indices)
     root = Path(run_dir) / "studies" / "replay"

@@ -41,11 +41,9 @@ def retrain_best(
     prior: str | Path | None = None, executor: Any = None, on_stage: Callable[..., None] | None = None,
     executor_overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    config = load_run_config(run_dir)
+    config = load_run_config(run_dir, executor_overrides)
     if prior is not None:
         config = dataclasses.replace(config, prior=str(Path(prior).resolve()))
-    if executor_overrides:
-        config = dataclasses.replace(config, executor=dataclasses.replace(config.executor, **executor_overrides))
     if init == "prior" and not config.prior and config.trainer == DEFAULT_TRAINER:
         raise ConfigError(f"{run_dir} was run without a skill prior; pass --prior DIR to retrain from π0")
     best = winning_sequence(run_dir)[-1]
