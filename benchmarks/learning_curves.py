@@ -182,7 +182,7 @@ def summarise(rows: list[dict[str, Any]], threshold: float) -> str:
         prior = "" if c["start"] == "sac" else Path(c["prior"]).name
         groups.setdefault((c["reward"], label, prior), []).append(row)
     steps = sorted({m["env_steps"] for row in rows for m in row["marks"]})
-    out = [f"| reward | start | prior | seeds | " + " | ".join(f"{s / 1000:g}K" for s in steps) + f" | to {threshold:g} m/s (train s) |",
+    out = ["| reward | start | prior | seeds | " + " | ".join(f"{s / 1000:g}K" for s in steps) + f" | to {threshold:g} m/s (train s) |",
            "|---" * (5 + len(steps)) + "|"]
     for (reward, label, prior), members in sorted(groups.items()):
         cells = []

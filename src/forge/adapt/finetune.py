@@ -29,7 +29,9 @@ from forge.adapt.reward_env import CandidateReward
 from forge.adapt.sf_checkpoint import SF_KIND, ActionScale, load_sf_weights, network_shapes
 from forge.adapt.skill import SkillFit, fit_skill, refit_skill
 from forge.errors import ForgeError
-from forge.prior.networks import actor_only_step, make_adam, polyak_params, twin_min_rows
+from forge.prior.networks import (
+    actor_only_step, make_adam, polyak_params, sf_td_targets, smoothed_target_action,
+)
 from forge.tasks import TaskSpec
 
 @dataclass
@@ -198,25 +200,17 @@ class SFFineTuner:
         obs, action, next_obs, phi_next, reward, not_done = self._batch(online)
         z, z_hat = self.fit.z, self.fit.z_hat  # one skill for the whole batch: folded into the first layers
         with torch.no_grad():
-            noise = (torch.randn_like(action) * cfg.noise_std).clamp_(-cfg.noise_clip, cfg.noise_clip)
-            next_action = (self.actor_target(next_obs, z_hat) + noise).clamp_(-1.0, 1.0)
-            out_t = self.sf_target(next_obs, next_action, z_hat)  # (2, B, d + 1)
-            q_t = out_t[..., :d] @ z
-            if cfg.residual_critic:
-                q_t = q_t + out_t[..., d]
-            chosen = twin_min_rows(out_t, q_t)  # psi and residual of the pessimistic twin
-            discount = cfg.gamma * not_done
-            target_psi = phi_next + discount[:, None] * chosen[:, :d]
-            target_res = (reward - phi_next @ z) + discount * chosen[:, d]
-            # TD error of the value the actor follows, always against the true reward r
-            q_target = reward + discount * (chosen[:, :d] @ z + (chosen[:, d] if cfg.residual_critic else 0.0))
+            next_action = smoothed_target_action(self.actor_target, next_obs, z_hat, action.shape, cfg.noise_std, cfg.noise_clip)
+            # psi's targets and, against the true reward r, the residual's and the value's the actor follows
+            targets = sf_td_targets(self.sf_target(next_obs, next_action, z_hat), phi_next, not_done, cfg.gamma, z,
+                                    reward=reward, residual=cfg.residual_critic)
         out = self.sf(obs, action, z_hat)
-        psi_loss = (out[..., :d] - target_psi).pow(2).sum(-1).mean()
+        psi_loss = (out[..., :d] - targets.psi).pow(2).sum(-1).mean()
         loss = psi_loss
         if cfg.residual_critic:
             # psi (summed over d feature dims) and the scalar residual live in different units; each
             # is divided by a running mean of its own size so the shared trunk serves both.
-            res_loss = (out[..., d] - target_res).pow(2).mean()
+            res_loss = (out[..., d] - targets.residual).pow(2).mean()
             scale = self._loss_scale
             scale.lerp_(torch.stack([psi_loss.detach(), res_loss.detach()]), 0.01 if self.updates else 1.0)
             loss = psi_loss / scale[0].clamp_min(1e-8) + cfg.residual_weight * res_loss / scale[1].clamp_min(1e-8)
@@ -227,7 +221,7 @@ class SFFineTuner:
         stats[Stat.PSI_LOSS] += psi_loss.detach()
         with torch.no_grad():
             q_pred = out[..., :d] @ z + (out[..., d] if cfg.residual_critic else 0.0)
-            stats[Stat.Q_TD_ERROR] += (q_pred - q_target).pow(2).mean()
+            stats[Stat.Q_TD_ERROR] += (q_pred - targets.q).pow(2).mean()
 
         self.updates += 1
         if cfg.train_actor and self.updates % cfg.actor_delay == 0:

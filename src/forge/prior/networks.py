@@ -14,6 +14,7 @@ and gets the same outputs, because the normaliser travels inside the checkpoint.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -240,6 +241,51 @@ def twin_min_rows(outputs: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
     twin whose value is smaller (TD3's clipped double-Q, applied to every output of that twin)."""
     pick = values.argmin(0).view(1, -1, 1).expand(1, -1, outputs.shape[-1])
     return outputs.gather(0, pick)[0]
+
+
+def smoothed_target_action(actor_target: nn.Module, next_obs: torch.Tensor, z: torch.Tensor, act_shape: torch.Size,
+                           noise_std: float, noise_clip: float, generator: torch.Generator | None = None) -> torch.Tensor:
+    """TD3's target action a' = clip(mu_target(s', z) + clip(noise)), the action psi's target is read at."""
+    noise = torch.randn(act_shape, device=next_obs.device, generator=generator)
+    noise = (noise * noise_std).clamp_(-noise_clip, noise_clip)
+    return (actor_target(next_obs, z) + noise).clamp_(-1.0, 1.0)
+
+
+@dataclass
+class TDTargets:
+    """What one successor-feature TD step regresses onto, for a batch of B transitions."""
+
+    psi: torch.Tensor
+    """(B, d): phi~(s') + gamma (1 - done) psi_target(s', a') of the pessimistic twin."""
+    residual: torch.Tensor | None = None
+    """(B,): (r - phi~(s')^T z) + gamma (1 - done) Q_res,target(s', a'); with a reward and a residual head."""
+    q: torch.Tensor | None = None
+    """(B,): r + gamma (1 - done) Q_target(s', a'), the TD target of the value the actor follows; with a reward."""
+
+
+def sf_td_targets(target_out: torch.Tensor, next_feats: torch.Tensor, not_done: torch.Tensor, gamma: float,
+                  z: torch.Tensor, reward: torch.Tensor | None = None, residual: bool = False) -> TDTargets:
+    """The TD targets of twin successor features (pretraining) or of psi plus a residual critic (fine-tuning).
+
+    ``target_out`` (2, B, d + 1) is the target twin's output at (s', a'); ``z`` is one skill per row
+    (B, d) or one for the batch (d,). Per row the twin with the smaller value psi^T z (plus Q_res
+    with ``residual``) supplies every target, TD3's clipped double-Q applied to every output.
+    Pretraining passes no reward: psi alone is learned. Fine-tuning passes the candidate reward r.
+    """
+    d = next_feats.shape[-1]
+    psi_next = target_out[..., :d]
+    values = psi_next @ z if z.dim() == 1 else (psi_next * z).sum(-1)
+    if residual:
+        values = values + target_out[..., d]
+    chosen = twin_min_rows(target_out, values)
+    discount = gamma * not_done
+    targets = TDTargets(psi=next_feats + discount[:, None] * chosen[:, :d])
+    if reward is not None:
+        res_next = chosen[:, d] if residual else 0.0
+        if residual:
+            targets.residual = (reward - next_feats @ z) + discount * res_next
+        targets.q = reward + discount * (chosen[:, :d] @ z + res_next)
+    return targets
 
 
 def actor_only_step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, params: list[torch.Tensor]) -> None:

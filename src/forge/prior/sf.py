@@ -14,7 +14,9 @@ import math
 
 import torch
 
-from forge.prior.networks import Actor, SuccessorFeatures, actor_only_step, make_adam, polyak, twin_min_rows
+from forge.prior.networks import (
+    Actor, SuccessorFeatures, actor_only_step, make_adam, polyak, sf_td_targets, smoothed_target_action,
+)
 
 
 def sphere(n: int, d: int, device: torch.device | str, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -61,12 +63,8 @@ class SFAgent(torch.nn.Module):
         every ``actor_every`` calls, one actor step maximising min_k ψ_kᵀz; then Polyak targets."""
         d = self.z_dim
         with torch.no_grad():
-            noise = torch.randn(act.shape, device=act.device, generator=generator)
-            noise = (noise * self.noise_std).clamp(-self.noise_clip, self.noise_clip)
-            a2 = (self.actor_target(next_obs, z) + noise).clamp(-1.0, 1.0)
-            psi_next = self.sf_target(next_obs, a2, z)[..., :d]  # (2, B, d)
-            chosen = twin_min_rows(psi_next, (psi_next * z).sum(-1))
-            target = next_feats + self.gamma * not_done.unsqueeze(-1) * chosen
+            a2 = smoothed_target_action(self.actor_target, next_obs, z, act.shape, self.noise_std, self.noise_clip, generator)
+            target = sf_td_targets(self.sf_target(next_obs, a2, z), next_feats, not_done, self.gamma, z).psi
         psi = self.sf(obs, act, z)[..., :d]
         sf_loss = (psi - target.unsqueeze(0)).pow(2).mean() * psi.shape[0]
         self.sf_opt.zero_grad(set_to_none=True)
