@@ -240,9 +240,27 @@ def test_config_validation_messages():
     with pytest.raises(ConfigError, match=r"unknown llm setting\(s\) \['modle'\]"):
         RunConfig(task="cheetah-run", prior="p", llm={"modle": "x"})
     ok = RunConfig(task="cheetah-run", prior="p", adapt_preset="paper", adapt={"lr": 3e-4}, llm={"model": "m"})
-    assert ok.adapt_config.lr == 3e-4 and ok.adapt_config.batch_size == 1024  # preset, then overrides
-    assert ok.llm_config(cache_dir="c").model == "m"
-    assert RunConfig(task="t", trainer=TRAINER, adapt={"work_per_step": 3}).adapt == {"work_per_step": 3}
+    assert ok.adapt.lr == 3e-4 and ok.adapt.batch_size == 1024  # preset, then overrides
+    assert ok.llm_config(cache_dir="c").model == "m" and ok.llm_config(cache_dir="c").cache_dir == "c"
+    with pytest.raises(ConfigError, match="LLM setting max_in_flight must be a number at least 1"):
+        RunConfig(task="cheetah-run", prior="p", llm={"max_in_flight": 0})
+    # a custom trainer's own keys become its options; the adapt fields it shares stay typed
+    custom = RunConfig(task="t", trainer=TRAINER, adapt={"work_per_step": 3, "lr": 0.01})
+    assert custom.trainer_options == {"work_per_step": 3} and custom.adapt.lr == 0.01
+    assert custom.trainer_settings()["work_per_step"] == 3 and custom.trainer_settings()["preset"] == "cpu"
+    assert ok.trainer_settings() is ok.adapt
+
+
+def test_llm_settings_left_unset_come_from_the_environment_that_resolves_them(monkeypatch):
+    cfg = RunConfig(task="cheetah-run", prior="p", llm={"model": "mine"})
+    assert cfg.llm.temperature is None and cfg.to_dict()["llm"]["temperature"] is None  # stored unresolved
+    monkeypatch.setenv("FORGE_LLM_TEMPERATURE", "0.3")
+    monkeypatch.setenv("FORGE_LLM_MODEL", "theirs")
+    monkeypatch.setenv("FORGE_LLM_BASE_URL", "http://x/v1")
+    llm = cfg.llm_config()
+    assert (llm.temperature, llm.model, llm.base_url, llm.max_retries) == (0.3, "mine", "http://x/v1", 5)
+    monkeypatch.delenv("FORGE_LLM_TEMPERATURE")
+    assert cfg.llm_config().temperature == 1.0  # the built-in default
 
 
 def test_overrides_and_yaml(tmp_path):
@@ -257,7 +275,7 @@ def test_overrides_and_yaml(tmp_path):
                          ["islands=3", "adapt.batch=64", "executor.timeout_s=9", "temperature=0.5"])
     assert cfg.evolution.generations == 2 and cfg.evolution.population == 5 and cfg.evolution.islands == 3
     assert cfg.evolution.temperature == 0.5 and cfg.executor.timeout_s == 9
-    assert dict(cfg.adapt) == {"lr": 0.001, "batch": 64}
+    assert cfg.adapt.lr == 0.001 and cfg.trainer_options == {"batch": 64}
     assert RunConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
 
 
@@ -267,6 +285,18 @@ def test_continuing_a_directory_with_another_config_is_refused(tmp_path):
     out, _ = run(tmp_path, "d", config(generations=1))
     with pytest.raises(ConfigError, match="different configuration"):
         run_evolution(config(generations=1, seed=9), out.run_dir, designer=SyntheticDesigner(), executor=InProcessExecutor())
+
+
+def test_a_directory_that_stored_bare_adapt_and_llm_overrides_still_continues(tmp_path):
+    cfg = config(generations=1)
+    out, _ = run(tmp_path, "old", cfg)
+    stored = json.loads((out.run_dir / "config.json").read_text())
+    # the older layout: only what the user set, not every resolved field
+    stored["adapt"], stored["llm"] = {}, {}
+    stored.pop("trainer_options", None)
+    (out.run_dir / "config.json").write_text(json.dumps(stored))
+    again = run_evolution(cfg, out.run_dir, designer=SyntheticDesigner(), executor=InProcessExecutor())
+    assert again.generations_done == 1
 
 
 def test_api_key_is_not_written_to_the_run_directory(tmp_path):
@@ -286,9 +316,9 @@ def test_resume_after_partial_initial_proposals_gives_each_child_its_own_reward(
     ev = Evolution(cfg, part, designer=SyntheticDesigner(), executor=InProcessExecutor())
     ev._check()
     # simulate a kill after the first two initial answers were stored
-    from forge.evolution.assembly import resolve_adapt_config, resolved_config_dict
+    from forge.evolution.assembly import resolved_config_dict
 
-    ev.store.write_config(resolved_config_dict(cfg, resolve_adapt_config(cfg)))
+    ev.store.write_config(resolved_config_dict(cfg))
     state = ev._initial_state()
     plans = plan_generation(dbf.empty_database(2), 0, cfg.evolution, cfg.method)
     state["plans"] = [p.to_dict() for p in plans]

@@ -39,7 +39,6 @@ from forge.designers.base import ParentInfo, Proposal, UsageCounter, check_count
 from forge.designers.cache import ResponseCache, request_key
 from forge.designers.checks import Checker, checker_for, reward_error_types
 from forge.designers.llm_config import ENV_API_KEY, ENV_BASE_URL, ENV_MODEL, LLMConfig, LLMError
-from forge.errors import ForgeError
 from forge.tasks.spec import TaskSpec
 
 log = logging.getLogger(__name__)
@@ -128,7 +127,7 @@ class LLMDesigner:
         client: Any = None,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
-        config = config if config is not None else LLMConfig.from_env()
+        config = (config if config is not None else LLMConfig()).resolved()  # unset fields: environment, defaults
         if no_fitness is not None:
             config = replace(config, no_fitness=bool(no_fitness))
         if not config.base_url and client is None:
@@ -136,8 +135,6 @@ class LLMDesigner:
                 f"no LLM endpoint is configured; set {ENV_BASE_URL} to an OpenAI-compatible server "
                 "(e.g. http://localhost:8000/v1) or use the offline designer (--designer mutate)"
             )
-        if config.max_in_flight < 1 or config.max_repairs < 0 or config.max_retries < 0:
-            raise ForgeError("LLM settings max_in_flight must be >= 1 and max_repairs, max_retries >= 0")
         self.config = config
         self.usage = UsageCounter()
         self._checker = checker if checker is not None else checker_for(config.trial)

@@ -13,11 +13,11 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from forge.designers.base import RewardDesigner
+from forge.errors import ConfigError
 from forge.evolution.config import RunConfig
 from forge.evolution.planning import island_capacity, n_islands
 from forge.evolution.store import RunStore
 from forge.execution.base import Executor
-from forge.execution.jobs import DEFAULT_TRAINER
 from forge.io import read_json
 
 
@@ -32,13 +32,6 @@ def build_designer(config: RunConfig, store: RunStore) -> RewardDesigner:
 
     llm = config.llm_config(cache_dir=str(store.llm_cache_dir)) if config.designer == "llm" else None
     return make_designer(config.designer, llm=llm, files=list(config.reward_files), no_fitness=no_fitness)
-
-
-def resolve_adapt_config(config: RunConfig) -> Any:
-    """``AdaptConfig.from_preset(preset, **overrides)`` for the real learner; a plain dict for other trainers."""
-    if config.trainer != DEFAULT_TRAINER:
-        return {"preset": config.adapt_preset, **dict(config.adapt)}
-    return config.adapt_config
 
 
 def build_executor(config: RunConfig, trainer: Any = None, *, budget: int | None = None,
@@ -81,20 +74,25 @@ def _without_secrets(llm: Mapping[str, Any] | None) -> dict[str, Any]:
 
 
 def comparable_config(d: Mapping[str, Any]) -> dict[str, Any]:
-    """What must match for a directory to be continued with a config: all but where candidates run."""
+    """What must match for a directory to be continued with a config: all but where candidates run.
+
+    ``d`` is normalised through :class:`RunConfig` first, so a directory written when ``adapt`` and
+    ``llm`` were stored as bare overrides compares equal to the same run's resolved config."""
+    try:
+        d = RunConfig.from_dict({k: v for k, v in d.items() if k != "resolved"}).to_dict()
+    except ConfigError:
+        pass  # compared as stored: it then differs, and the caller says so
     out = {k: v for k, v in d.items() if k not in ("resolved", "executor", "propose_workers")}
     out["llm"] = _without_secrets(out.get("llm"))
     return out
 
 
-def resolved_config_dict(config: RunConfig, adapt_config: Any) -> dict[str, Any]:
+def resolved_config_dict(config: RunConfig) -> dict[str, Any]:
     """The config as stored: everything resolved, minus secrets (an API key comes from the environment)."""
     d = config.to_dict()
     d["llm"] = _without_secrets(d.get("llm"))
-    adapt = dataclasses.asdict(adapt_config) if dataclasses.is_dataclass(adapt_config) else dict(adapt_config)
     m = config.method
-    d["resolved"] = {
-        "adapt": adapt,
+    d["resolved"] = {  # what the run derives from its settings (``adapt`` above is already resolved)
         "method": dataclasses.asdict(m),
         "islands": n_islands(config.evolution, m),
         "island_capacity": island_capacity(config.evolution, m),

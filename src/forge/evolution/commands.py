@@ -68,7 +68,7 @@ def build_run_config(
         import dataclasses
 
         # K designer requests in flight (docs/llm.md); an explicit llm.max_in_flight (or its env variable) caps it
-        limit = cfg.llm.get("max_in_flight") or os.environ.get("FORGE_LLM_MAX_IN_FLIGHT") or cfg.evolution.population
+        limit = cfg.llm.max_in_flight or os.environ.get("FORGE_LLM_MAX_IN_FLIGHT") or cfg.evolution.population
         cfg = dataclasses.replace(cfg, propose_workers=max(1, min(int(limit), cfg.evolution.population)))
     return cfg
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
 import yaml
 
@@ -18,6 +18,10 @@ from forge.errors import ConfigError
 from forge.evolution.methods import DEFAULT_METHOD, get_method
 
 from forge.execution.jobs import DEFAULT_TRAINER
+
+if TYPE_CHECKING:  # imported when a config is built: the CLI's startup must not pay for torch
+    from forge.adapt.config import AdaptConfig
+    from forge.designers.llm_config import LLMConfig
 
 
 @dataclass(frozen=True)
@@ -87,11 +91,12 @@ class ExecutorConfig:
 class RunConfig:
     """Everything a run needs; JSON-serialisable so it is stored in the run directory.
 
-    ``adapt`` and ``llm`` hold what the user set, not every field: a stored run must keep falling
-    through to the preset it names and to the ``FORGE_LLM_*`` environment of the machine that
-    resumes it (an API key never enters a run directory). Both are checked here against
-    ``AdaptConfig`` and ``LLMConfig``, so a misspelt or invalid ``--set adapt.lrr=...`` fails before
-    anything runs; :attr:`adapt_config` and :meth:`llm_config` give the typed, resolved values.
+    ``adapt`` is the FORGE learner's resolved :class:`~forge.adapt.config.AdaptConfig` (the
+    ``adapt_preset`` with the run's overrides) and ``llm`` an
+    :class:`~forge.designers.llm_config.LLMConfig`; both accept a mapping of settings and are
+    validated here, so a misspelt or invalid ``--set adapt.lrr=...`` fails before anything runs.
+    ``llm`` is stored unresolved: a field left None comes from the ``FORGE_LLM_*`` environment of the
+    machine that runs or resumes the run (an API key never enters a run directory).
     """
 
     task: str
@@ -102,16 +107,19 @@ class RunConfig:
     """llm | mutate | scripted | synthetic (tests and benchmarks)."""
     reward_files: tuple[str, ...] = ()
     """The scripted designer's reward files, handed out in order."""
-    llm: Mapping[str, Any] = field(default_factory=dict)
-    """``LLMConfig`` fields set for this run (base_url, model, temperature, ...)."""
+    llm: LLMConfig | None = None
+    """The LLM designer's settings (base_url, model, temperature, ...); None fields: the environment."""
     task_options: Mapping[str, Any] = field(default_factory=dict)
     """Keyword options of the task's factory (e.g. a target speed)."""
     task_files: tuple[str, ...] = ()
     """``--task-file`` Python files that register user tasks; their text travels with each job."""
     adapt_preset: str = "cpu"
-    """The ``AdaptConfig`` preset (cpu | paper) the ``adapt`` overrides apply to."""
-    adapt: Mapping[str, Any] = field(default_factory=dict)
-    """``AdaptConfig`` fields set for this run (any keys for a custom ``trainer``)."""
+    """The ``AdaptConfig`` preset (cpu | paper) that ``adapt`` starts from."""
+    adapt: AdaptConfig | None = None
+    """The FORGE learner's settings; a mapping given here holds overrides of ``adapt_preset``."""
+    trainer_options: Mapping[str, Any] = field(default_factory=dict)
+    """Free-form settings of a custom ``trainer``. With such a trainer an ``adapt.KEY`` that
+    ``AdaptConfig`` does not know is put here, so ``--set adapt.KEY=...`` reaches it either way."""
     trainer: str = DEFAULT_TRAINER
     """"module:function" with ``train_candidate``'s signature (the FORGE learner by default)."""
     evolution: EvolutionConfig = field(default_factory=EvolutionConfig)
@@ -131,34 +139,50 @@ class RunConfig:
                 f"method {self.evolution.method} fine-tunes a skill prior; pass --prior DIR "
                 "(make one with forge pretrain)"
             )
-        if self.trainer == DEFAULT_TRAINER:
-            _ = self.adapt_config  # unknown or invalid adapt settings fail here, with their names
-        self._check_llm()
+        object.__setattr__(self, "trainer_options", dict(self.trainer_options or {}))
+        self._resolve_adapt()
+        self._resolve_llm()
 
-    @property
-    def adapt_config(self) -> Any:
-        """The resolved ``AdaptConfig`` (preset plus overrides) of the FORGE learner."""
+    def _resolve_adapt(self) -> None:
         from forge.adapt.config import AdaptConfig
 
-        return AdaptConfig.from_preset(self.adapt_preset, **dict(self.adapt))
-
-    def llm_config(self, **defaults: Any) -> Any:
-        """The ``LLMConfig`` of this run: the environment's ``FORGE_LLM_*`` values, then ``defaults``
-        (e.g. the run's cache folder), then the run's own ``llm`` settings."""
-        from forge.designers.llm_config import LLMConfig
-
+        if isinstance(self.adapt, AdaptConfig):
+            return
+        settings = dict(self.adapt or {})
+        known = {f.name for f in fields(AdaptConfig)}
+        if self.trainer != DEFAULT_TRAINER:  # a custom trainer's own keys are its options
+            extra = {k: settings.pop(k) for k in sorted(set(settings) - known)}
+            object.__setattr__(self, "trainer_options", {**extra, **self.trainer_options})
         try:
-            return LLMConfig.from_env(**{**defaults, **dict(self.llm)})
+            adapt = AdaptConfig.from_preset(self.adapt_preset, **settings)
         except TypeError as exc:
-            raise ConfigError(f"invalid llm settings {sorted(self.llm)}: {exc}") from None
+            raise ConfigError(f"invalid adapt settings {sorted(settings)}: {exc}") from None
+        object.__setattr__(self, "adapt", adapt)
 
-    def _check_llm(self) -> None:
+    def _resolve_llm(self) -> None:
         from forge.designers.llm_config import LLMConfig
 
+        if isinstance(self.llm, LLMConfig):
+            return
+        settings = dict(self.llm or {})
         known = {f.name for f in fields(LLMConfig)}
-        unknown = sorted(set(self.llm) - known)
+        unknown = sorted(set(settings) - known)
         if unknown:
             raise ConfigError(f"unknown llm setting(s) {unknown}; known: {sorted(known)}")
+        object.__setattr__(self, "llm", LLMConfig(**settings))
+
+    def llm_config(self, **defaults: Any) -> LLMConfig:
+        """The resolved ``LLMConfig`` of this run: its own settings, then ``defaults`` (e.g. the run's
+        cache folder) for the fields it leaves None, then the environment's ``FORGE_LLM_*`` values."""
+        filled = {k: v for k, v in defaults.items() if getattr(self.llm, k) is None}
+        return dataclasses.replace(self.llm, **filled).resolved()
+
+    def trainer_settings(self) -> Any:
+        """What the trainer receives: the ``AdaptConfig`` for the FORGE learner; for a custom trainer a
+        dict of the preset's name, every adapt field and the ``trainer_options``."""
+        if self.trainer == DEFAULT_TRAINER:
+            return self.adapt
+        return {"preset": self.adapt_preset, **self.adapt.to_dict(), **self.trainer_options}
 
     @property
     def method(self):
@@ -265,7 +289,7 @@ def load_config_file(path: str | Path) -> dict[str, Any]:
     data = read_yaml_mapping(path)
     tree: dict[str, Any] = {}
     for k, v in data.items():
-        if isinstance(v, dict) and k in ("evolution", "executor", "adapt", "llm", "task_options"):
+        if isinstance(v, dict) and k in ("evolution", "executor", "adapt", "llm", "task_options", "trainer_options"):
             for k2, v2 in v.items():
                 set_key(tree, f"{k}.{k2}", v2)
         else:

@@ -44,7 +44,6 @@ from forge.evolution.assembly import (
     build_executor,
     comparable_config,
     pretraining_env_steps,
-    resolve_adapt_config,
     resolved_config_dict,
 )
 from forge.evolution.config import RunConfig
@@ -110,7 +109,6 @@ class Evolution:
         self._owns_executor = executor is None
         self._trainer = trainer
         self._task: TaskSpec | None = None
-        self._adapt: Any = None  # the resolved AdaptConfig (a dict for other trainers), built on first use
         self._task_files: tuple[tuple[str, str], ...] | None = None  # --task-file texts, read once
 
     # lazily built parts
@@ -173,8 +171,7 @@ class Evolution:
                     f"`forge resume {self.store.root}` or write this one to another directory"
                 )
         else:
-            adapt = resolve_adapt_config(self.config)
-            self.store.write_config(resolved_config_dict(self.config, adapt))
+            self.store.write_config(resolved_config_dict(self.config))
             state = self._initial_state()
         self._wall_before = float(state.get("wall_time_s", 0.0))
         # a kill between writing generations.json and state.json leaves one summary too many
@@ -215,11 +212,6 @@ class Evolution:
             database=dbf.Database.from_dict(state["database"]), history=history,
         )
 
-    def adapt_config(self) -> Any:
-        if self._adapt is None:
-            self._adapt = resolve_adapt_config(self.config)
-        return self._adapt
-
     def _generation(self, state: dict[str, Any]) -> dict[str, Any]:
         """Plan (once), propose, train and select one generation; returns its summary."""
         g = int(state["generation"])
@@ -259,7 +251,7 @@ class Evolution:
                 inits[plan.init_from] = self.store.checkpoint_bytes(plan.init_from)
             jobs.append(CandidateJob(
                 id=plan.id, task=self.config.task, reward_source=prop["source"], budget=self.evo.budget,
-                learner=self.method.learner, seed=plan.train_seed, adapt_config=self.adapt_config(),
+                learner=self.method.learner, seed=plan.train_seed, adapt_config=self.config.trainer_settings(),
                 init=inits[plan.init_from] if plan.init_from else None,
                 uses_prior=self.method.uses_prior, task_options=dict(self.config.task_options),
                 task_files=self._task_file_payload(),

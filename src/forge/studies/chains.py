@@ -101,10 +101,10 @@ def run_chains(
     on_stage: Callable[[Chain, int, CandidateResult], None] | None = None,
 ) -> list[ChainResult]:
     """Train every chain to its end (or its first failed stage); return what each reached."""
-    from forge.evolution.assembly import build_executor, resolve_adapt_config
+    from forge.evolution.assembly import build_executor
 
     root = Path(root)
-    adapt = resolve_adapt_config(config)
+    adapt = config.trainer_settings()
     task_files = task_file_payload(config.task_files)
     owns = executor is None
     if owns:
