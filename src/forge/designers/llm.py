@@ -18,34 +18,31 @@ Why the moving parts exist:
   every proposal the same way, so they raise a :class:`ForgeError` naming the setting to fix; a
   request the server refuses (400, e.g. a prompt too long) fails only its own proposal.
 
-The settings live in :mod:`forge.designers.llm_config`. What is left here (about 440 lines) is one
-state machine per proposal (ask, retry, repair, cache) and the pool that runs them; split further,
-a reader would follow one request across files.
+The settings live in :mod:`forge.designers.llm_config` and the pure reply-text helpers in
+:mod:`forge.designers.replies`. What is left here is one state machine per proposal (ask, retry,
+repair, cache) and the pool that runs them; split further, a reader would follow one request across
+files.
 """
 
 from __future__ import annotations
 
 import logging
 import random
-import re
 import threading
 import time
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass, replace
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Sequence
 
 from forge.designers import prompts as P
 from forge.designers.base import ParentInfo, Proposal, UsageCounter, check_count, seed_stream, stable_hash
 from forge.designers.cache import ResponseCache, request_key
 from forge.designers.checks import Checker, checker_for, reward_error_types
 from forge.designers.llm_config import ENV_API_KEY, ENV_BASE_URL, ENV_MODEL, LLMConfig, LLMError
+from forge.designers.replies import format_reward_error, rationale_from_reply, strip_thinking
 from forge.tasks.spec import TaskSpec
 
 log = logging.getLogger(__name__)
-
-MAX_ERROR_CHARS = 3000
-"""How much of a rejection (message plus traceback) is sent back; long tracebacks only burn tokens."""
-
 
 class _RequestFailed(Exception):
     """One proposal's request failed for good (retries spent on a transient error, or a 4xx)."""
@@ -71,42 +68,6 @@ class _Totals:
             "cache_hits": self.cache_hits,
             "retries": self.retries,
         }
-
-
-_FENCE = re.compile(r"(```|~~~).*?(\1|\Z)", re.S)
-_THINK = re.compile(r"<think>.*?(</think>|\Z)", re.S | re.I)
-
-
-def strip_thinking(reply: str) -> str:
-    """Drop ``<think>…</think>`` reasoning that some models (Qwen3, DeepSeek-R1) put before the
-    answer: its draft code blocks must not be mistaken for the answer."""
-    return _THINK.sub("", reply)
-
-
-def rationale_from_reply(reply: str, limit: int = 4000) -> str:
-    """The prose of a reply without its code blocks: the designer's stated reasons."""
-    text = _FENCE.sub("", strip_thinking(reply))
-    text = re.sub(r"\n{3,}", "\n\n", text).strip()
-    return text[:limit]
-
-
-def format_reward_error(exc: BaseException) -> str:
-    """The rejection as the LLM should read it: the one-sentence reason, then any traceback."""
-    message = str(exc).strip() or type(exc).__name__
-    details = getattr(exc, "details", None)
-    if details:
-        if isinstance(details, Mapping):
-            extra = "\n".join(f"{k}: {v}" for k, v in details.items() if v)
-        elif isinstance(details, (list, tuple)):
-            extra = "\n".join(str(d) for d in details if d)
-        else:
-            extra = str(details)
-        extra = extra.strip()
-        if extra and extra not in message:
-            message = f"{message}\n\n{extra}"
-    if len(message) > MAX_ERROR_CHARS:
-        message = message[: MAX_ERROR_CHARS // 2] + "\n[...]\n" + message[-MAX_ERROR_CHARS // 2 :]
-    return message
 
 
 class LLMDesigner:

@@ -32,15 +32,26 @@ class EvolutionConfig:
     """
 
     generations: int = 7
+    """Generations to run (the first one trains the task's starters or the designer's first rewards)."""
     population: int = 16
+    """Children trained per generation."""
     islands: int = 4
+    """Islands of the programs database (a method may fix its own number)."""
     capacity: int = 8
+    """Members an island keeps; the least fit is evicted while an island holds more."""
     crossover_prob: float = 0.5
+    """Chance that a child is a crossover of two parents instead of a mutation of one."""
     migration_prob: float = 0.3
+    """Chance per generation of a migration: the weaker half of the islands keep only their best member
+    and each receives a copy of a stronger island's best."""
     temperature: float = 1.0
+    """Softmax temperature of island selection (by mean fitness) and of parent selection within one."""
     method: str = DEFAULT_METHOD
+    """forge-island | forge-elite | revolve-auto | inherit-only | prior-only | no-fitness (docs/evolution.md)."""
     budget: int = 5_000
+    """Env steps each individual trains for."""
     seed: int = 0
+    """Seed of every draw the search makes (plans, designer seeds, training seeds)."""
 
     def __post_init__(self) -> None:
         get_method(self.method)
@@ -58,15 +69,24 @@ class EvolutionConfig:
 class ExecutorConfig:
     """How candidates run. ``timeout_s`` None means max(600 s, budget / 20 steps per second)."""
 
-    kind: str = "serial"  # serial | ray
+    kind: str = "serial"
+    """serial (one worker process on this machine) or ray (a local or remote Ray cluster)."""
     ray_address: str | None = None
+    """Address of a running Ray cluster; None starts a local one."""
     cpus_per_candidate: float = 1.0
+    """Cores a candidate holds while it trains."""
     gpus_per_candidate: float = 0.0
+    """GPUs (or a fraction of one) a candidate holds on Ray."""
     timeout_s: float | None = None
-    torch_threads: int | None = None  # None: cpus_per_candidate (a candidate holds that many cores, serial or ray)
-    device: str | None = None  # None: cuda when available, else cpu
-    fresh_process: bool = False  # serial: a new child process for every candidate
-    infra_retries: int = 2  # ray: times a candidate is trained again after its worker or node was lost
+    """Seconds a candidate may train; None: max(600 s, budget / 20 steps per second)."""
+    torch_threads: int | None = None
+    """Torch threads of a candidate; None: ``cpus_per_candidate`` (the cores it holds, serial or ray)."""
+    device: str | None = None
+    """Where candidates train (cpu, cuda, cuda:N); None: cuda when available, else cpu."""
+    fresh_process: bool = False
+    """serial: a new child process for every candidate (slower, isolates leaks)."""
+    infra_retries: int = 2
+    """ray: times a candidate is trained again after its worker or node was lost."""
     py_modules: tuple[str, ...] = ()
     """ray: local package folders shipped to every worker (Ray's runtime_env ``py_modules``), for the
     modules a --task-file or a custom trainer imports that the cluster's nodes do not have installed."""
