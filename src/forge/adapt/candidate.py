@@ -8,7 +8,11 @@ from typing import Any
 
 from forge.adapt.checkpoint import Checkpoint
 
-LEARNERS = ("forge-sf", "sb3-sac")
+SF_LEARNER = "forge-sf"
+"""The FORGE learner: inherited successor-feature fine-tuning (its checkpoints carry this kind)."""
+SAC_LEARNER = "sb3-sac"
+"""Stable-Baselines3 SAC from scratch or from a SAC parent (REvolve-auto, inherit-only)."""
+LEARNERS = (SF_LEARNER, SAC_LEARNER)
 
 
 @dataclass

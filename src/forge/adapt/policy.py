@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from forge.adapt.candidate import SAC_LEARNER
 from forge.adapt.checkpoint import Checkpoint
 from forge.adapt.sf_checkpoint import SF_KIND, ActionScale, build_sf_networks
 from forge.errors import ForgeError
@@ -21,7 +22,7 @@ def load_policy(checkpoint: Checkpoint, task: TaskSpec, device: str = "cpu") -> 
         embodiment = checkpoint.meta.get("embodiment")
         if embodiment and embodiment != task.embodiment:
             raise ForgeError(f"checkpoint was trained on {saved_task!r} ({embodiment}); it cannot act in {task.name!r} ({task.embodiment})")
-    if checkpoint.kind == "sb3-sac":
+    if checkpoint.kind == SAC_LEARNER:
         from forge.adapt.sac import sac_policy_from_checkpoint
 
         return sac_policy_from_checkpoint(task, checkpoint, device)

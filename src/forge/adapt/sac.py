@@ -10,6 +10,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
+from forge.adapt.candidate import SAC_LEARNER
 from forge.adapt.checkpoint import Checkpoint
 from forge.adapt.config import AdaptConfig
 from forge.adapt.reward_env import CandidateReward, CandidateRewardWrapper
@@ -17,7 +18,7 @@ from forge.errors import ForgeError
 from forge.tasks import TaskSpec
 
 log = logging.getLogger(__name__)
-SAC_KIND = "sb3-sac"
+SAC_KIND = SAC_LEARNER  # a checkpoint names the learner that can resume it
 
 
 def make_sac(env, config: AdaptConfig, seed: int, device: str, learning_starts: int):

@@ -12,12 +12,13 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from forge.adapt.candidate import SF_LEARNER
 from forge.adapt.checkpoint import Checkpoint
 from forge.adapt.skill import SkillFit
 from forge.errors import ForgeError
 from forge.prior.recording import unit_action_scale
 
-SF_KIND = "forge-sf"
+SF_KIND = SF_LEARNER  # a checkpoint names the learner that can resume it
 
 
 class ActionScale:

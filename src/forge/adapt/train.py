@@ -10,7 +10,7 @@ from typing import Any, Callable
 
 import torch
 
-from forge.adapt.candidate import LEARNERS, CandidateResult
+from forge.adapt.candidate import LEARNERS, SF_LEARNER, CandidateResult
 from forge.adapt.checkpoint import Checkpoint
 from forge.adapt.config import AdaptConfig, resolve_device
 from forge.adapt.reward_env import CandidateReward
@@ -32,7 +32,7 @@ def train_candidate(
     budget: int,
     config: AdaptConfig,
     *,
-    learner: str = "forge-sf",
+    learner: str = SF_LEARNER,
     prior: Any = None,
     seed: int = 0,
     progress: Callable[[int], None] | None = None,
@@ -49,7 +49,7 @@ def train_candidate(
 
     if learner not in LEARNERS:
         raise ForgeError(f"unknown learner {learner!r}; choose one of {', '.join(LEARNERS)}")
-    if learner == "forge-sf" and prior is None:
+    if learner == SF_LEARNER and prior is None:
         raise ForgeError("the FORGE learner needs a skill prior; pass --prior DIR (make one with `forge pretrain`)")
     _threads(config)
     device = resolve_device(config.device)
@@ -69,7 +69,7 @@ def train_candidate(
             progress(n)
 
     try:
-        if learner == "forge-sf":
+        if learner == SF_LEARNER:
             checkpoint, policy, metrics = _train_forge(task, reward, init, budget, config, prior, seed, device, counting)
         else:
             from forge.adapt.sac import sac_policy, train_sac

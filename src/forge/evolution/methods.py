@@ -16,7 +16,7 @@ from forge.errors import ConfigError
 @dataclass(frozen=True)
 class Method:
     name: str
-    learner: str  # "forge-sf" or "sb3-sac" (forge.adapt.candidate.LEARNERS)
+    learner: str  # forge.adapt.candidate.SF_LEARNER or SAC_LEARNER, spelt out: importing forge.adapt loads torch
     inherit: bool  # children start from the policy parent's checkpoint (else init=None)
     uses_prior: bool  # the learner needs the skill prior (φ, π0, ψ, buffer)
     single_population: bool  # forge-elite: one island, every child inherits the global best

@@ -22,7 +22,7 @@ from forge.execution.jobs import DEFAULT_TRAINER
 from forge.studies.chains import Chain, Stage, run_chains, write_summary
 from forge.studies.replay import winning_sequence
 
-INITS = {"prior": "forge-sf", "scratch": "sb3-sac"}
+INITS = {"prior": "forge-sf", "scratch": "sb3-sac"}  # learner names (forge.adapt.candidate; literals keep torch out of CLI startup)
 
 
 def retrain_chains(best: tuple[str, str], budgets: Sequence[int], init: str, seeds: Sequence[int]) -> list[Chain]:
