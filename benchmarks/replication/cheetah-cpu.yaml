@@ -22,6 +22,10 @@ settings:
   - budget=5000
   - adapt.eval_episodes=2
   - executor.kind=ray
+  # the FORGE learner's settings the recorded cells ran with (the cpu preset of 2026-12-16; the preset
+  # has since updated the actor at every step on minibatches of 128), so resumed cells stay comparable
+  - adapt.actor_delay=2
+  - adapt.batch_size=256
   # the human reference: one individual, the env's reward, 90K steps = 30K pretraining + 12 x 5K
   - human:designer=scripted
   - human:reward_files=[benchmarks/replication/gym_reward.py]

@@ -127,7 +127,11 @@ PRESETS: dict[str, AdaptConfig] = {
     # minibatch from the relabeled buffer runs at 2.0-3.0 m/s after 5K steps on both velocity starters,
     # ahead of fresh networks and SB3 SAC at every checkpoint to 20K; so the paper's rule (every
     # generation-0 child starts from pi0/psi0) and its offline share are the defaults here too.
-    "cpu": AdaptConfig(lr=1e-3, offline_fraction=0.5, initial_policy="prior", relabel_size=100_000),
+    # The actor follows every critic step, on minibatches of 128: per env step that learns more than
+    # TD3's delay at batch 256, and per second it costs less; with it every quickstart seed's
+    # generation 0 passes 2.5 m/s (RESULTS, "The actor at every step, on minibatches of 128").
+    "cpu": AdaptConfig(lr=1e-3, offline_fraction=0.5, initial_policy="prior", relabel_size=100_000,
+                       batch_size=128, actor_delay=1),
     "paper": AdaptConfig(lr=1e-4, batch_size=1024, offline_fraction=0.5),
 }
 
