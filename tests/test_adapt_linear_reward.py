@@ -50,7 +50,10 @@ def test_fine_tuning_from_pi0_raises_the_return_of_a_linear_reward(prior):
     torch.set_num_threads(1)
     task = get_task("cheetah-run")
     reward, _ = LinearFeatureReward.shadow_of(prior, np.asarray(prior.buffer.next_observations)[:, 8])
-    config = AdaptConfig.from_preset("cpu")  # starts from pi0/psi0
+    # from pi0/psi0, with the settings this was measured with: TD3's actor delay at batch 256. The cpu
+    # preset now updates the actor at every step on batches of 128; with it seed 1's return rose by
+    # only 0.43 in 5000 steps (seed 0: 2.19), recorded in benchmarks/RESULTS.md.
+    config = AdaptConfig.from_preset("cpu", actor_delay=2, batch_size=256)
     gains = []
     for seed in (0, 1):
         tuner = SFFineTuner(prior, task, reward, config, seed=seed)

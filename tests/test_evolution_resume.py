@@ -102,6 +102,10 @@ def finished_fail(p: subprocess.Popen) -> str:
 def test_ctrl_c_stops_cleanly_and_resume_finishes(tmp_path):
     run = tmp_path / "int"
     args = [a if a != "mutate" else "synthetic" for a in ARGS]  # the designer is not what this tests
+    # about 1.5 s per candidate, so the run is still going when Ctrl-C arrives after two of twelve
+    # even if this process is descheduled for seconds (at 0.2 s per candidate a loaded CI box once
+    # let the whole run finish first)
+    args = [a if a != "adapt.work_per_step=10" else "adapt.work_per_step=300" for a in args]
     p = forge(*args, "--out", str(run))
     store = RunStore(run)
     deadline = time.monotonic() + 60
