@@ -31,10 +31,17 @@ ARGS = [
 ]
 
 
+def _foreground_signals() -> None:
+    # A suite started in the background (`.ci/run &`, nohup, cron) runs with SIGINT ignored, and an
+    # ignored signal stays ignored across exec: Python would then never raise KeyboardInterrupt. The
+    # CLI runs here as it does in a terminal, where Ctrl-C is delivered.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def forge(*args: str, **kw) -> subprocess.Popen:
     env = dict(os.environ, OMP_NUM_THREADS="1")
     return subprocess.Popen([sys.executable, "-m", "forge.cli", *args], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, **kw)
+                            stderr=subprocess.STDOUT, text=True, preexec_fn=_foreground_signals, **kw)
 
 
 def finished(p: subprocess.Popen, timeout: float = 120) -> str:
@@ -102,9 +109,8 @@ def finished_fail(p: subprocess.Popen) -> str:
 def test_ctrl_c_stops_cleanly_and_resume_finishes(tmp_path):
     run = tmp_path / "int"
     args = [a if a != "mutate" else "synthetic" for a in ARGS]  # the designer is not what this tests
-    # about 1.5 s per candidate, so the run is still going when Ctrl-C arrives after two of twelve
-    # even if this process is descheduled for seconds (at 0.2 s per candidate a loaded CI box once
-    # let the whole run finish first)
+    # about 1.5 s per candidate, so the run is still going when Ctrl-C arrives after two of twelve,
+    # even if this process is descheduled for seconds
     args = [a if a != "adapt.work_per_step=10" else "adapt.work_per_step=300" for a in args]
     p = forge(*args, "--out", str(run))
     store = RunStore(run)
