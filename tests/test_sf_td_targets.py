@@ -49,6 +49,6 @@ def test_the_smoothed_target_action_stays_in_the_box_and_its_noise_is_clipped():
             return torch.full((obs.shape[0], 3), 0.95)
 
     g = torch.Generator().manual_seed(0)
-    a = smoothed_target_action(Constant(), torch.zeros(1000, 4), torch.zeros(2), torch.Size([1000, 3]), 1.0, 0.1, g)
+    a = smoothed_target_action(Constant(), torch.zeros(1000, 4), torch.zeros(2), 1.0, 0.1, g)
     assert a.max() <= 1.0 and a.min() >= 0.85 - 1e-6
     assert (a == 1.0).any()  # clipped to the action box

@@ -200,7 +200,7 @@ class SFFineTuner:
         obs, action, next_obs, phi_next, reward, not_done = self._batch(online)
         z, z_hat = self.fit.z, self.fit.z_hat  # one skill for the whole batch: folded into the first layers
         with torch.no_grad():
-            next_action = smoothed_target_action(self.actor_target, next_obs, z_hat, action.shape, cfg.noise_std, cfg.noise_clip)
+            next_action = smoothed_target_action(self.actor_target, next_obs, z_hat, cfg.noise_std, cfg.noise_clip)
             # psi's targets and, against the true reward r, the residual's and the value's the actor follows
             targets = sf_td_targets(self.sf_target(next_obs, next_action, z_hat), phi_next, not_done, cfg.gamma, z,
                                     reward=reward, residual=cfg.residual_critic)

@@ -243,12 +243,12 @@ def twin_min_rows(outputs: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
     return outputs.gather(0, pick)[0]
 
 
-def smoothed_target_action(actor_target: nn.Module, next_obs: torch.Tensor, z: torch.Tensor, act_shape: torch.Size,
-                           noise_std: float, noise_clip: float, generator: torch.Generator | None = None) -> torch.Tensor:
+def smoothed_target_action(actor_target: nn.Module, next_obs: torch.Tensor, z: torch.Tensor, noise_std: float,
+                           noise_clip: float, generator: torch.Generator | None = None) -> torch.Tensor:
     """TD3's target action a' = clip(mu_target(s', z) + clip(noise)), the action psi's target is read at."""
-    noise = torch.randn(act_shape, device=next_obs.device, generator=generator)
-    noise = (noise * noise_std).clamp_(-noise_clip, noise_clip)
-    return (actor_target(next_obs, z) + noise).clamp_(-1.0, 1.0)
+    action = actor_target(next_obs, z)
+    noise = torch.randn(action.shape, device=action.device, generator=generator)
+    return (action + (noise * noise_std).clamp_(-noise_clip, noise_clip)).clamp_(-1.0, 1.0)
 
 
 @dataclass

@@ -63,7 +63,7 @@ class SFAgent(torch.nn.Module):
         every ``actor_every`` calls, one actor step maximising min_k ψ_kᵀz; then Polyak targets."""
         d = self.z_dim
         with torch.no_grad():
-            a2 = smoothed_target_action(self.actor_target, next_obs, z, act.shape, self.noise_std, self.noise_clip, generator)
+            a2 = smoothed_target_action(self.actor_target, next_obs, z, self.noise_std, self.noise_clip, generator)
             target = sf_td_targets(self.sf_target(next_obs, a2, z), next_feats, not_done, self.gamma, z).psi
         psi = self.sf(obs, act, z)[..., :d]
         sf_loss = (psi - target.unsqueeze(0)).pow(2).mean() * psi.shape[0]
