@@ -299,6 +299,18 @@ def test_a_directory_that_stored_bare_adapt_and_llm_overrides_still_continues(tm
     assert again.generations_done == 1
 
 
+def test_a_stored_configuration_that_no_longer_validates_says_why(tmp_path):
+    from forge.errors import ConfigError
+
+    cfg = config(generations=1)
+    out, _ = run(tmp_path, "bad", cfg)
+    stored = json.loads((out.run_dir / "config.json").read_text())
+    stored["adapt"] = {"offline_fraction": 2.0}
+    (out.run_dir / "config.json").write_text(json.dumps(stored))
+    with pytest.raises(ConfigError, match=r"configuration is not valid: offline_fraction must be in"):
+        run_evolution(cfg, out.run_dir, designer=SyntheticDesigner(), executor=InProcessExecutor())
+
+
 def test_api_key_is_not_written_to_the_run_directory(tmp_path):
     import dataclasses
 

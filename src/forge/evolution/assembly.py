@@ -77,11 +77,12 @@ def comparable_config(d: Mapping[str, Any]) -> dict[str, Any]:
     """What must match for a directory to be continued with a config: all but where candidates run.
 
     ``d`` is normalised through :class:`RunConfig` first, so a directory written when ``adapt`` and
-    ``llm`` were stored as bare overrides compares equal to the same run's resolved config."""
+    ``llm`` were stored as bare overrides compares equal to the same run's resolved config. A stored
+    configuration that no longer validates says why, as ``forge resume`` would."""
     try:
         d = RunConfig.from_dict({k: v for k, v in d.items() if k != "resolved"}).to_dict()
-    except ConfigError:
-        pass  # compared as stored: it then differs, and the caller says so
+    except ConfigError as exc:
+        raise ConfigError(f"the run directory's configuration is not valid: {exc}") from None
     out = {k: v for k, v in d.items() if k not in ("resolved", "executor", "propose_workers")}
     out["llm"] = _without_secrets(out.get("llm"))
     return out
