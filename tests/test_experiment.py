@@ -97,14 +97,14 @@ def test_experiment_runs_every_cell_as_a_run_directory_and_aggregates(tmp_path):
     for s in states:
         run = RunStore(root / s.cell.path)
         assert run.read_state()["status"] == "finished" and len(run.read_generations()) == 2
-    sp, results = collect(root)
-    scores = final_scores(sp, results)
+    _, results = collect(root)
+    scores = final_scores(results)
     assert set(scores) == {"forge-island", "r10"} and all(len(v) == 2 for v in scores.values())
     for r in results:  # the score is the run's own best
         assert r.final == pytest.approx(RunStore(root / r.cell.path).best()[1])
-    curves = generation_curves(sp, results)
+    curves = generation_curves(results)
     assert curves["r10"].shape == (2, 2) and (curves["r10"][:, 1] >= curves["r10"][:, 0]).all()
-    costs = {row["group"]: row for row in cost_rows(sp, results)}
+    costs = {row["group"]: row for row in cost_rows(results)}
     assert costs["r10"]["candidate_env_steps"] == 2 * 3 * 500  # generations x population x budget
     assert costs["forge-island"]["candidate_env_steps"] == 2 * 3 * 50
     # a cell that has not finished is left out of the statistics (its best so far would score too low)
@@ -211,6 +211,50 @@ def test_cli_experiment_status_and_report(tmp_path):
     assert ExperimentStore(root).read_spec().seeds == (0, 1)
 
 
+def test_report_pools_several_experiments_of_one_task(tmp_path):
+    """A grid grown later (another method, more seeds) reports as one page; unlike runs are refused."""
+    from forge.cli import build_app
+    from forge.errors import ForgeError
+    from forge.report.experiment_html import analyse, build_experiment_report
+
+    run_experiment(spec(methods=("forge-island",), seeds=(0, 1)), tmp_path / "E1")
+    run_experiment(spec(methods=("forge-island", "r10=revolve-auto"), seeds=(2,)), tmp_path / "E2")
+    build_experiment_report(tmp_path / "E1", reps=50)
+    own = (tmp_path / "E1" / "report.html").read_bytes()
+    pooled = analyse([tmp_path / "E1", tmp_path / "E2"], reps=200)
+    alone = {root: collect(tmp_path / root)[1] for root in ("E1", "E2")}
+    island = [r.final for r in alone["E1"]] + [r.final for r in alone["E2"] if r.group == "forge-island"]
+    assert pooled["scores"]["forge-island"].tolist() == pytest.approx(island)  # seeds 0, 1 then 2
+    assert len(pooled["scores"]["r10"]) == 1
+    assert pooled["estimates"]["forge-island"]["mean"].value == pytest.approx(sum(island) / 3)
+
+    page = tmp_path / "pages" / "cheetah.html"
+    result = CliRunner().invoke(build_app(), ["report", str(tmp_path / "E1"), str(tmp_path / "E2"), "--out", str(page)])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "pages" / "cheetah-figures" / "generations.svg").is_file()
+    numbers = json.loads((tmp_path / "pages" / "cheetah-analysis.json").read_text())
+    assert len(numbers["cells"]) == 4 and "E2/r10/default/seed-2" in numbers["cells"]
+    html = page.read_text()
+    for href in ("../E1/forge-island/default/seed-1/report.html", "../E2/r10/default/seed-2/report.html",
+                 "cheetah-figures/profile.svg"):
+        assert f"href='{href}'" in html and (page.parent / href).is_file(), href
+    assert (tmp_path / "E1" / "report.html").read_bytes() == own  # the experiments' own pages are untouched
+
+    no_out = CliRunner().invoke(build_app(), ["report", str(tmp_path / "E1"), str(tmp_path / "E2")])
+    assert no_out.exit_code == 2 and "--out" in no_out.output
+    with pytest.raises(ForgeError, match="forge-island seed 0 is in two"):
+        analyse([tmp_path / "E1", tmp_path / "E1"], reps=50)
+    run_experiment(spec(methods=("forge-island",), seeds=(3,), settings=(*TINY, "budget=60")), tmp_path / "E3")
+    with pytest.raises(ForgeError, match=r"forge-island is configured differently .*\(evolution\.budget\)"):
+        analyse([tmp_path / "E1", tmp_path / "E3"], reps=50)
+    run_experiment(spec(task="humanoid-locomotion", methods=("forge-island",), seeds=(5,)), tmp_path / "E4")
+    with pytest.raises(ForgeError, match="different tasks"):
+        analyse([tmp_path / "E1", tmp_path / "E4"], reps=50)
+    lone = CliRunner().invoke(build_app(), ["report", str(tmp_path / "E1"),
+                                            str(tmp_path / "E1" / "forge-island" / "default" / "seed-0"), "--out", str(page)])
+    assert lone.exit_code == 2 and "is not one" in lone.output
+
+
 def test_real_learners_in_an_experiment_and_the_studies_over_its_cell(tmp_path):
     """The same commands with the real parts: a tiny cheetah prior, the FORGE learner and SB3 SAC."""
     from forge.cli import build_app
@@ -228,7 +272,7 @@ def test_real_learners_in_an_experiment_and_the_studies_over_its_cell(tmp_path):
         args += ["--set", item]
     r = CliRunner().invoke(build_app(), args)
     assert r.exit_code == 0, r.output
-    costs = {row["group"]: row for row in cost_rows(*collect(root))}
+    costs = {row["group"]: row for row in cost_rows(collect(root)[1])}
     assert costs["forge-island"]["pretraining_env_steps"] == 600 and costs["revolve-auto"]["pretraining_env_steps"] == 0
     assert costs["forge-island"]["candidate_env_steps"] == 4 * 120
     cell = root / "forge-island" / "default" / "seed-0"

@@ -2,16 +2,19 @@
 
 ``collect`` gives one :class:`CellResult` per cell that has finished at least one generation; the
 report and ``forge experiment status`` are built on it, the statistics on its arrays.
+``collect_many`` pools the cells of several experiments of one task (a grid extended later by
+another ``forge experiment``), refusing to pool runs that are not comparable.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from forge.errors import ForgeError
 from forge.experiment.store import ExperimentStore
 from forge.experiment.spec import Cell, ExperimentSpec
 
@@ -19,6 +22,9 @@ from forge.experiment.spec import Cell, ExperimentSpec
 @dataclass(frozen=True)
 class CellResult:
     cell: Cell
+    group: str
+    """The name the cell's runs share in tables and statistics (see :func:`group_name`)."""
+    run_dir: Path
     status: str
     best_per_generation: tuple[float | None, ...]
     """The fittest individual of each generation (the paper's post-peak plots show this one)."""
@@ -37,7 +43,7 @@ class CellResult:
         return int(self.costs.get("pretraining_env_steps", 0))
 
 
-def read_cell(store: ExperimentStore, cell: Cell) -> CellResult | None:
+def read_cell(store: ExperimentStore, cell: Cell, spec: ExperimentSpec) -> CellResult | None:
     """The cell's per-generation numbers, or None when it has not finished a generation yet."""
     from forge.evolution.store import RunStore
 
@@ -57,6 +63,8 @@ def read_cell(store: ExperimentStore, cell: Cell) -> CellResult | None:
         steps.append(total)
     return CellResult(
         cell=cell,
+        group=group_name(cell, spec),
+        run_dir=run.root,
         status=str(state.get("status", "running")),
         best_per_generation=tuple(_num(g.get("best")) for g in generations),
         best_so_far=tuple(_num(g.get("best_so_far")) for g in generations),
@@ -68,8 +76,66 @@ def read_cell(store: ExperimentStore, cell: Cell) -> CellResult | None:
 def collect(root: str | Path) -> tuple[ExperimentSpec, list[CellResult]]:
     store = ExperimentStore(root)
     spec = store.read_spec()
-    results = [r for r in (read_cell(store, c) for c in spec.cells()) if r is not None]
+    results = [r for r in (read_cell(store, c, spec) for c in spec.cells()) if r is not None]
     return spec, results
+
+
+def collect_many(roots: Sequence[str | Path]) -> tuple[list[tuple[Path, ExperimentSpec]], list[CellResult]]:
+    """The cells of several experiments as one pool: ``[(root, spec), ...]`` and every result.
+
+    Pooling is how a grid grows after the fact (more methods or more seeds in a second experiment
+    directory). It is refused where the statistics would mix unlike things: experiments of other
+    tasks, one (group, seed) in two places, or one group whose runs were configured differently
+    apart from the seed and where candidates ran.
+    """
+    if not roots:
+        raise ForgeError("no experiment directory given")
+    specs, results = [], []
+    for root in roots:
+        spec, rs = collect(root)
+        specs.append((ExperimentStore(root).root, spec))
+        results.extend(rs)
+    tasks = sorted({spec.task for _, spec in specs})
+    if len(tasks) > 1:
+        raise ForgeError(f"these experiments are of different tasks ({', '.join(tasks)}); a report pools one task")
+    _check_poolable(results)
+    return specs, results
+
+
+def _check_poolable(results: Sequence[CellResult]) -> None:
+    from forge.evolution.assembly import comparable_config
+    from forge.evolution.store import RunStore
+
+    seen: dict[tuple[str, int], Path] = {}
+    reference: dict[str, tuple[Path, dict[str, Any]]] = {}
+    for r in results:
+        key = (r.group, r.cell.seed)
+        if key in seen:
+            raise ForgeError(f"{r.group} seed {r.cell.seed} is in two of the experiments ({seen[key]} and {r.run_dir}); "
+                             "pass only one of them, or rename the method in one (LABEL=METHOD)")
+        seen[key] = r.run_dir
+        config = comparable_config(RunStore(r.run_dir).read_config())
+        config["evolution"] = {k: v for k, v in config.get("evolution", {}).items() if k != "seed"}
+        if r.group not in reference:
+            reference[r.group] = (r.run_dir, config)
+            continue
+        first_dir, first = reference[r.group]
+        if config != first:
+            differ = sorted(_differences(first, config))
+            raise ForgeError(f"{r.group} is configured differently in {first_dir} and {r.run_dir} "
+                             f"({', '.join(differ)}); its seeds cannot be pooled into one score")
+
+
+def _differences(a: Mapping[str, Any], b: Mapping[str, Any], prefix: str = "") -> list[str]:
+    """Dotted names of the fields where two nested mappings differ."""
+    out = []
+    for key in sorted(set(a) | set(b)):
+        x, y = a.get(key), b.get(key)
+        if isinstance(x, Mapping) and isinstance(y, Mapping):
+            out.extend(_differences(x, y, f"{prefix}{key}."))
+        elif x != y:
+            out.append(f"{prefix}{key}")
+    return out
 
 
 def group_name(cell: Cell, spec: ExperimentSpec) -> str:
@@ -77,16 +143,16 @@ def group_name(cell: Cell, spec: ExperimentSpec) -> str:
     return cell.label if len(spec.variants) == 1 else f"{cell.label}/{cell.variant}"
 
 
-def final_scores(spec: ExperimentSpec, results: list[CellResult]) -> dict[str, np.ndarray]:
+def final_scores(results: Sequence[CellResult]) -> dict[str, np.ndarray]:
     """Each group's final cumulative-best fitness, one entry per seed that has a value."""
     out: dict[str, list[float]] = {}
     for r in results:
         if r.final is not None:
-            out.setdefault(group_name(r.cell, spec), []).append(float(r.final))
+            out.setdefault(r.group, []).append(float(r.final))
     return {k: np.asarray(v) for k, v in out.items()}
 
 
-def generation_curves(spec: ExperimentSpec, results: list[CellResult], key: str = "best_so_far") -> dict[str, np.ndarray]:
+def generation_curves(results: Sequence[CellResult], key: str = "best_so_far") -> dict[str, np.ndarray]:
     """(seeds, generations) per group over the generations every seed of the group has finished.
 
     A missing value (a generation where every child failed) carries the previous one forward; before
@@ -95,7 +161,7 @@ def generation_curves(spec: ExperimentSpec, results: list[CellResult], key: str 
     rows: dict[str, list[list[float]]] = {}
     for r in results:
         values = getattr(r, key)
-        rows.setdefault(group_name(r.cell, spec), []).append(_filled(values))
+        rows.setdefault(r.group, []).append(_filled(values))
     out = {}
     for k, v in rows.items():
         n = min(len(x) for x in v)
@@ -103,21 +169,21 @@ def generation_curves(spec: ExperimentSpec, results: list[CellResult], key: str 
     return out
 
 
-def step_curves(spec: ExperimentSpec, results: list[CellResult], with_pretraining: bool = True) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
+def step_curves(results: Sequence[CellResult], with_pretraining: bool = True) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
     """Per group, each seed's (env steps, cumulative best) after each generation; x counts pretraining."""
     out: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for r in results:
         offset = r.pretraining_env_steps if with_pretraining else 0
         x = np.asarray(r.env_steps, dtype=float) + offset
-        out.setdefault(group_name(r.cell, spec), []).append((x, np.asarray(_filled(r.best_so_far))))
+        out.setdefault(r.group, []).append((x, np.asarray(_filled(r.best_so_far))))
     return out
 
 
-def cost_rows(spec: ExperimentSpec, results: list[CellResult]) -> list[dict[str, Any]]:
+def cost_rows(results: Sequence[CellResult]) -> list[dict[str, Any]]:
     """Mean cost per run of each group: env steps (with pretraining), wall time, LLM tokens, failures."""
     groups: dict[str, list[CellResult]] = {}
     for r in results:
-        groups.setdefault(group_name(r.cell, spec), []).append(r)
+        groups.setdefault(r.group, []).append(r)
     rows = []
     for name, rs in groups.items():
         c = [r.costs for r in rs]

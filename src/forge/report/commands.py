@@ -1,9 +1,10 @@
-"""``forge report DIR``: report.html for a (finished or running) run, or for a whole experiment."""
+"""``forge report DIR``: report.html for a (finished or running) run, for a whole experiment, or for
+several experiments of one task pooled into one page."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import List, Optional
 
 import typer
 from rich.console import Console
@@ -16,7 +17,9 @@ console = Console(stderr=True)
 def register(app: typer.Typer) -> None:
     @app.command("report")
     def report_command(
-        run: Path = typer.Argument(..., help="Run directory of forge evolve, or experiment directory of forge experiment."),
+        runs: List[Path] = typer.Argument(
+            ..., help="Run directory of forge evolve, or experiment directory of forge experiment (several "
+                      "experiments of one task make one pooled page)."),
         out: Optional[Path] = typer.Option(None, "--out", help="HTML file to write (default RUN/report.html)."),
     ) -> None:
         """A run: fitness per generation, individuals, lineage, winning rewards. An experiment: methods
@@ -25,12 +28,17 @@ def register(app: typer.Typer) -> None:
         from forge.report.html import build_report
 
         try:
-            if ExperimentStore(run).exists():
+            experiments = [ExperimentStore(r).exists() for r in runs]
+            if all(experiments):
                 from forge.report.experiment_html import build_experiment_report
 
-                path = build_experiment_report(run, out)
+                path = build_experiment_report(runs, out)
+            elif len(runs) == 1:
+                path = build_report(runs[0], out)
             else:
-                path = build_report(run, out)
+                lone = ", ".join(str(r) for r, is_exp in zip(runs, experiments) if not is_exp)
+                raise ForgeError(f"only experiment directories can share a report, and {lone} is not one "
+                                 "(report a run directory on its own)")
         except ForgeError as exc:
             console.print(f"[bold red]error:[/] {exc}")
             raise typer.Exit(2) from None

@@ -13,10 +13,11 @@ numbers the page shows.
 from __future__ import annotations
 
 import base64
+import os
 from html import escape
 from itertools import permutations
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from forge.errors import ForgeError
 from forge.experiment import results as res
@@ -32,65 +33,93 @@ def _ci(e: stats.Estimate) -> str:
     return f"{e.value:.3g} <span class='ci'>[{e.low:.3g}, {e.high:.3g}]</span>"
 
 
-def _img(images: Mapping[str, bytes], name: str, alt: str) -> str:
+def _img(images: Mapping[str, bytes], name: str, alt: str, folder: str = "figures") -> str:
     data = base64.b64encode(images["png"]).decode()
     return (f"<figure><img id='fig-{name}' alt='{escape(alt)}' src='data:image/png;base64,{data}'>"
-            f"<figcaption>{escape(alt)} · <a href='figures/{name}.svg'>SVG</a> · "
-            f"<a href='figures/{name}.png'>PNG</a></figcaption></figure>")
+            f"<figcaption>{escape(alt)} · <a href='{escape(folder)}/{name}.svg'>SVG</a> · "
+            f"<a href='{escape(folder)}/{name}.png'>PNG</a></figcaption></figure>")
 
 
-def analyse(root: str | Path, reps: int = 2000, seed: int = 0) -> dict[str, Any]:
-    """Every number of the report, computed from the cells on disk (deterministic bootstrap)."""
-    spec, every = res.collect(root)
+def analyse(roots: str | Path | Sequence[str | Path], reps: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """Every number of the report, computed from the cells on disk (deterministic bootstrap).
+
+    ``roots`` is one experiment directory or several of one task, pooled (see ``results.collect_many``)."""
+    roots = [roots] if isinstance(roots, (str, Path)) else list(roots)
+    specs, every = res.collect_many(roots)
     results = [r for r in every if r.status == "finished"]  # a run still going would score too low
     if not results:
-        raise ForgeError(f"no cell of {root} has finished yet; run or resume the experiment first")
-    scores = res.final_scores(spec, results)
+        where = ", ".join(str(r) for r in roots)
+        raise ForgeError(f"no cell of {where} has finished yet; run or resume the experiment first")
+    scores = res.final_scores(results)
     estimates = stats.aggregate_estimates(scores, reps=reps, seed=seed)
     pairs = {f"{a} > {b}": stats.probability_of_improvement(scores[a], scores[b], reps=reps, seed=seed)
              for a, b in permutations(scores, 2)}
-    return {"spec": spec, "results": results, "every": every, "scores": scores, "estimates": estimates,
-            "improvement": pairs, "costs": res.cost_rows(spec, results)}
+    return {"specs": specs, "results": results, "every": every, "scores": scores, "estimates": estimates,
+            "improvement": pairs, "costs": res.cost_rows(results)}
 
 
-def build_experiment_report(root: str | Path, out: str | Path | None = None, reps: int = 2000) -> Path:
-    """Write ``report.html``, ``analysis.json`` and ``figures/*.png|svg`` for an experiment; return the page."""
-    store = ExperimentStore(root)
-    a = analyse(root, reps=reps)
-    spec, results, scores, estimates = a["spec"], a["results"], a["scores"], a["estimates"]
-    html_path = Path(out) if out else store.root / "report.html"
-    fig_dir = html_path.parent / "figures"
+def asset_paths(page: Path) -> tuple[Path, Path]:
+    """Where a page's figures and numbers go: ``figures/`` and ``analysis.json`` beside ``report.html``;
+    ``NAME-figures/`` and ``NAME-analysis.json`` beside any other ``NAME.html``, so a pooled page
+    written into one of its experiments never overwrites that experiment's own report files."""
+    if page.name == "report.html":
+        return page.parent / "figures", page.parent / "analysis.json"
+    return page.parent / f"{page.stem}-figures", page.parent / f"{page.stem}-analysis.json"
+
+
+def build_experiment_report(
+    roots: str | Path | Sequence[str | Path], out: str | Path | None = None, reps: int = 2000
+) -> Path:
+    """Write ``report.html``, ``analysis.json`` and ``figures/*.png|svg`` for an experiment; return the page.
+
+    Several experiment directories (of one task) make one page over all their cells; it needs ``out``."""
+    roots = [roots] if isinstance(roots, (str, Path)) else list(roots)
+    if len(roots) > 1 and out is None:
+        raise ForgeError("a report over several experiments needs --out PAGE.html (it belongs to none of them)")
+    a = analyse(roots, reps=reps)
+    specs, results, scores, estimates = a["specs"], a["results"], a["scores"], a["estimates"]
+    html_path = Path(out) if out else ExperimentStore(roots[0]).root / "report.html"
+    fig_dir, json_path = asset_paths(html_path)
+    fig_folder = fig_dir.name
 
     images: dict[str, dict[str, bytes]] = {}
-    so_far = res.generation_curves(spec, results, "best_so_far")
-    peaks = res.generation_curves(spec, results, "best_per_generation")
+    so_far = res.generation_curves(results, "best_so_far")
+    peaks = res.generation_curves(results, "best_per_generation")
     images["generations"] = figs.generation_figure(
         stats.curve_estimates(so_far, reps=max(200, reps // 4)), stats.curve_estimates(peaks, reps=max(200, reps // 4)))
-    images["env_steps"] = figs.steps_figure(res.step_curves(spec, results))
+    images["env_steps"] = figs.steps_figure(res.step_curves(results))
     images["final"] = figs.intervals_figure(estimates)
     taus = stats.profile_thresholds(scores)
     images["profile"] = figs.profile_figure(stats.performance_profiles(scores, taus, reps=max(200, reps // 4)), taus)
     for name, data in images.items():
         write_figure(data, fig_dir / name)
 
-    cells = spec.cells()
-    done = len(results)
-    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>FORGE experiment · {escape(spec.task)}</title>"
+    cells = [(root, cell) for root, spec in specs for cell in spec.cells()]
+    several = len(specs) > 1
+    task = specs[0][1].task
+    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>FORGE experiment · {escape(task)}</title>"
              f"<style>{CSS}.ci{{color:#666;font-size:11px}}figure{{margin:1em 0}}figcaption{{font-size:12px;color:#555}}"
              "</style></head><body>"
-             f"<h1>FORGE experiment: {escape(spec.task)}</h1>"]
-    parts.append("<section id='summary'><h2>Summary</h2><table>")
-    for k, v in (
-        ("directory", str(store.root)),
-        ("methods", ", ".join(spec.methods)),
-        ("variants", "; ".join(f"{n}: {', '.join(s) or '(defaults)'}" for n, s in spec.variants.items())),
-        ("seeds", ", ".join(map(str, spec.seeds))),
-        ("settings of every cell", ", ".join(spec.settings) or "-"),
-        ("prior", spec.prior or "-"),
-        ("cells finished", f"{done} / {len(cells)}"),
-    ):
-        parts.append(f"<tr><th>{escape(k)}</th><td>{escape(str(v))}</td></tr>")
-    parts.append("</table><p>Scores are each finished run's final cumulative best fitness (cells still "
+             f"<h1>FORGE experiment: {escape(task)}</h1>"]
+    parts.append("<section id='summary'><h2>Summary</h2>")
+    if several:
+        parts.append(f"<p>{len(specs)} experiments of one task with their cells pooled: a method's runs from "
+                     "several of them count as one method (checked to be configured alike apart from the "
+                     "seed).</p>")
+    for root, spec in specs:
+        parts.append("<table>")
+        for k, v in (
+            ("directory", str(root)),
+            ("methods", ", ".join(spec.methods)),
+            ("variants", "; ".join(f"{n}: {', '.join(s) or '(defaults)'}" for n, s in spec.variants.items())),
+            ("seeds", ", ".join(map(str, spec.seeds))),
+            ("settings of every cell", ", ".join(spec.settings) or "-"),
+            ("prior", spec.prior or "-"),
+        ):
+            parts.append(f"<tr><th>{escape(k)}</th><td>{escape(str(v))}</td></tr>")
+        parts.append("</table>")
+    parts.append(f"<p>Cells finished: {len(results)} / {len(cells)}. ")
+    parts.append("Scores are each finished run's final cumulative best fitness (cells still "
                  "running or not started are listed under Cells and left out of every statistic). Intervals are 95 % "
                  "stratified-bootstrap confidence intervals (rliable); the IQM of fewer than four runs trims "
                  "nothing and equals the mean.</p></section>")
@@ -102,7 +131,7 @@ def build_experiment_report(root: str | Path, out: str | Path | None = None, rep
                      f"<td>{_ci(e['mean'])}</td><td>{_ci(e['median'])}</td>"
                      f"<td>{', '.join(_f(x) for x in scores[name])}</td></tr>")
     parts.append("</table>")
-    parts.append(_img(images["final"], "final", "Final best fitness per method: IQM, mean and median with 95 % CIs"))
+    parts.append(_img(images["final"], "final", "Final best fitness per method: IQM, mean and median with 95 % CIs", fig_folder))
     parts.append("</section>")
 
     parts.append("<section id='improvement'><h2>Probability of improvement</h2>"
@@ -115,11 +144,11 @@ def build_experiment_report(root: str | Path, out: str | Path | None = None, rep
     parts.append("</table></section>")
 
     parts.append("<section id='curves'><h2>Learning curves</h2>")
-    parts.append(_img(images["generations"], "generations", "Cumulative best fitness per generation, IQM over seeds"))
-    parts.append(_img(images["env_steps"], "env_steps", "Cumulative best fitness against env steps, pretraining included"))
+    parts.append(_img(images["generations"], "generations", "Cumulative best fitness per generation, IQM over seeds", fig_folder))
+    parts.append(_img(images["env_steps"], "env_steps", "Cumulative best fitness against env steps, pretraining included", fig_folder))
     parts.append("</section>")
     parts.append("<section id='profile'><h2>Performance profile</h2>")
-    parts.append(_img(images["profile"], "profile", "Fraction of runs above each fitness threshold"))
+    parts.append(_img(images["profile"], "profile", "Fraction of runs above each fitness threshold", fig_folder))
     parts.append("</section>")
 
     parts.append("<section id='costs'><h2>Costs per run</h2><table><tr><th>method</th><th>runs</th>"
@@ -136,19 +165,23 @@ def build_experiment_report(root: str | Path, out: str | Path | None = None, rep
     from forge.report.html import build_report
 
     for r in a["every"]:  # each cell's own page, linked from the table below
-        build_report(store.cell_dir(r.cell))
-    by_path = {r.cell.path: r for r in a["every"]}
-    parts.append("<section id='cells'><h2>Cells</h2><table><tr><th>cell</th><th>status</th>"
-                 "<th>best per generation</th><th>final</th><th>report</th></tr>")
-    for cell in cells:
-        r = by_path.get(cell.path)
-        link = f"<a href='{escape(cell.path)}/report.html'>run report</a>" \
-            if (store.cell_dir(cell) / "report.html").is_file() else "-"
-        parts.append(f"<tr><td>{escape(cell.path)}</td><td>{escape(r.status if r else 'pending')}</td>"
+        build_report(r.run_dir)
+    by_dir = {r.run_dir: r for r in a["every"]}
+    root_of = {root / cell.path: root for root, cell in cells}
+    parts.append("<section id='cells'><h2>Cells</h2><table><tr>" + ("<th>experiment</th>" if several else "")
+                 + "<th>cell</th><th>status</th><th>best per generation</th><th>final</th><th>report</th></tr>")
+    for root, cell in cells:
+        run_dir = root / cell.path
+        r = by_dir.get(run_dir)
+        page = run_dir / "report.html"
+        href = Path(os.path.relpath(page, html_path.parent)).as_posix()
+        link = f"<a href='{escape(href)}'>run report</a>" if page.is_file() else "-"
+        parts.append("<tr>" + (f"<td>{escape(root.name)}</td>" if several else "")
+                     + f"<td>{escape(cell.path)}</td><td>{escape(r.status if r else 'pending')}</td>"
                      f"<td>{', '.join(_f(x) for x in r.best_per_generation) if r else '-'}</td>"
                      f"<td>{_f(r.final) if r else '-'}</td><td>{link}</td></tr>")
     parts.append("</table></section>")
-    studies = [dict(row, cell=r.cell.path) for r in a["every"] for row in study_rows(store.cell_dir(r.cell))]
+    studies = [dict(row, cell=r.cell.path) for r in a["every"] for row in study_rows(r.run_dir)]
     if studies:
         parts.append("<section id='studies'><h2>Studies on the cells</h2><p><code>forge replay</code> and "
                      "<code>forge retrain-best</code> results found in the cells' run directories.</p>")
@@ -156,12 +189,13 @@ def build_experiment_report(root: str | Path, out: str | Path | None = None, rep
         parts.append("</section>")
     parts.append("</body></html>")
     atomic_write_text(html_path, "\n".join(parts))
-    atomic_write_json(html_path.parent / "analysis.json", {
+    atomic_write_json(json_path, {
         "scores": {k: [float(x) for x in v] for k, v in scores.items()},
         "estimates": {k: {agg: e.to_dict() for agg, e in v.items()} for k, v in estimates.items()},
         "probability_of_improvement": {k: e.to_dict() for k, e in a["improvement"].items()},
         "costs": a["costs"],
-        "cells": {r.cell.path: {"status": r.status, "best_per_generation": list(r.best_per_generation),
+        "experiments": [str(root) for root, _ in specs],
+        "cells": {(f"{root_of[r.run_dir].name}/{r.cell.path}" if several else r.cell.path): {"status": r.status, "best_per_generation": list(r.best_per_generation),
                                 "best_so_far": list(r.best_so_far), "env_steps": list(r.env_steps)} for r in a["every"]},
     })
     return html_path
