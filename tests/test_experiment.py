@@ -87,6 +87,27 @@ def test_yaml_spec_round_trip(tmp_path):
     assert ExperimentSpec.from_dict(s.to_dict()) == s
 
 
+def test_methods_with_a_spec_file_run_part_of_its_grid(tmp_path):
+    """``--methods`` with ``--spec``: a bare label picks the file's entry, and its settings for the
+    labels left out go with them; the cells are those the whole file would run."""
+    f = tmp_path / "exp.yaml"
+    f.write_text("task: cheetah-run\nmethods: [forge-island, r10=revolve-auto, human=revolve-auto]\nseeds: 0-1\n"
+                 f"settings: [{', '.join(TINY)}, r10:budget=500, human:budget=90, human:population=1]\n"
+                 "variants:\n  default: []\n  wide: [r10:islands=3, islands=3]\n")
+    whole = ExperimentSpec.from_yaml(f)
+    part = ExperimentSpec.from_yaml(f, methods=["human", "forge-island"])
+    assert part.methods == ("human=revolve-auto", "forge-island")
+    assert not any(i.startswith("r10:") for i in part.settings) and part.variants["wide"] == ("islands=3",)
+    for cell in part.cells():  # the same configurations as in the whole grid
+        assert part.run_config(cell).to_dict() == whole.run_config(cell).to_dict()
+    assert part.run_config(part.cells()[0]).evolution.budget == 90
+    grown = ExperimentSpec.from_yaml(f, methods=["r100=revolve-auto"])  # a method the file lacks is new
+    assert grown.methods == ("r100=revolve-auto",) and grown.settings == tuple(TINY)
+    f.write_text(f.read_text().replace("human:population=1", "humna:population=1"))
+    with pytest.raises(ConfigError, match="humna"):  # a typo stays an error
+        ExperimentSpec.from_yaml(f, methods=["human"])
+
+
 # ---------------------------------------------------------------- running
 
 

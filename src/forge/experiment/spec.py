@@ -169,8 +169,36 @@ class ExperimentSpec:
         from forge.evolution.config import read_yaml_mapping
 
         data = read_yaml_mapping(path, "experiment file", "task, methods, seeds, settings, variants")
+        file_methods, wanted = data.get("methods"), overrides.get("methods")
         data.update({k: v for k, v in overrides.items() if v is not None})
+        if wanted is not None and file_methods:
+            data = select_methods(data, _as_items(file_methods, "methods"), _as_items(wanted, "methods"))
         return cls.from_dict(data)
+
+
+def select_methods(data: Mapping[str, Any], file_methods: Sequence[str], wanted: Sequence[str]) -> dict[str, Any]:
+    """A spec file's grid cut down to the ``--methods`` given with it.
+
+    A bare label of the file's (``human``) picks its entry (``human=revolve-auto``), and the settings
+    the file scopes to labels left out (``revolve-10x:budget=50000``) go with them, so one spec file
+    can be run a few methods at a time. A setting naming a label the file does not have either stays
+    an error (a typo)."""
+    entries = {parse_method_entry(m)[0]: m for m in file_methods}
+    picked = tuple(entries.get(m.strip(), m) for m in wanted)
+    kept = {parse_method_entry(m)[0] for m in picked}
+    dropped = set(entries) - kept
+
+    def keep(item: str) -> bool:
+        return split_label(item)[0] not in dropped
+
+    out = dict(data)
+    out["methods"] = picked
+    if "settings" in out:
+        out["settings"] = tuple(i for i in _as_items(out["settings"], "settings") if keep(i))
+    if isinstance(out.get("variants"), Mapping):
+        out["variants"] = {k: tuple(i for i in _as_items(v or (), f"variants.{k}") if keep(i))
+                           for k, v in out["variants"].items()}
+    return out
 
 
 def parse_method_entry(entry: str) -> tuple[str, str]:
