@@ -108,6 +108,27 @@ def test_methods_with_a_spec_file_run_part_of_its_grid(tmp_path):
         ExperimentSpec.from_yaml(f, methods=["human"])
 
 
+def test_the_replication_spec_builds_and_runs_in_pieces():
+    """benchmarks/replication/cheetah-cpu.yaml: every cell builds, and the pieces its header lists
+    (``--methods`` subsets) configure each cell as the whole file does."""
+    repo = Path(__file__).resolve().parents[1]
+    path = repo / "benchmarks" / "replication" / "cheetah-cpu.yaml"
+    whole = ExperimentSpec.from_yaml(path, prior=str(repo / "src" / "forge" / "data" / "priors" / "cheetah-quickstart-v2"))
+    configs = whole.check()
+    assert len(configs) == 7 * 3
+    human, ten = configs["human/default/seed-0"], configs["revolve-10x/default/seed-2"]
+    assert (human.evolution.budget, human.evolution.population, human.designer) == (90000, 1, "scripted")
+    assert (ten.evolution.budget, ten.evolution.method) == (50000, "revolve-auto")
+    island = configs["forge-island/default/seed-1"]
+    assert (island.evolution.budget, island.adapt.actor_delay, island.adapt.batch_size) == (5000, 2, 256)
+    pieces = [line.split("--methods ")[1].split()[0] for line in path.read_text().splitlines() if "--methods " in line]
+    assert sorted(m for piece in pieces for m in piece.split(",")) == sorted(whole.labels())
+    for piece in pieces:
+        cut = ExperimentSpec.from_yaml(path, prior=whole.prior, methods=piece.split(","))
+        for cell in cut.cells():
+            assert cut.run_config(cell).to_dict() == configs[cell.path].to_dict(), cell.path
+
+
 # ---------------------------------------------------------------- running
 
 

@@ -2,6 +2,14 @@
 # Run from the repository root:
 #   forge experiment --spec benchmarks/replication/cheetah-cpu.yaml --prior src/forge/data/priors/cheetah-quickstart-v2 --out EXP
 # Cells run in this order; a killed experiment continues with `forge experiment resume EXP`.
+# Or in pieces, each with the parallelism that suits it (the cells are configured the same), pooled
+# into one page at the end (benchmarks/RESULTS.md records it run this way):
+#   P=src/forge/data/priors/cheetah-quickstart-v2; S=benchmarks/replication/cheetah-cpu.yaml
+#   forge experiment --spec $S --prior $P --methods inherit-only,forge-elite --out EXP-a
+#   forge experiment --spec $S --prior $P --methods human --cell-workers 2 --set executor.kind=serial --out EXP-human
+#   forge experiment --spec $S --prior $P --methods revolve-10x --out EXP-10x
+#   forge experiment --spec $S --prior $P --methods forge-island,revolve-auto,prior-only --out EXP-b
+#   forge report EXP-a EXP-human EXP-10x EXP-b --out cheetah-cpu.html
 task: cheetah-run
 designer: mutate
 methods:
