@@ -91,9 +91,9 @@ def collect_many(roots: Sequence[str | Path]) -> tuple[list[tuple[Path, Experime
     if not roots:
         raise ForgeError("no experiment directory given")
     specs, results = [], []
-    for root in roots:
+    for root in (Path(r).resolve() for r in roots):  # absolute, so pages name and link them wherever they go
         spec, rs = collect(root)
-        specs.append((ExperimentStore(root).root, spec))
+        specs.append((root, spec))
         results.extend(rs)
     tasks = sorted({spec.task for _, spec in specs})
     if len(tasks) > 1:

@@ -53,7 +53,9 @@ def steps_figure(curves: Mapping[str, list[tuple[np.ndarray, np.ndarray]]], titl
     fig, ax = plt.subplots(figsize=(6.8, 4.2), dpi=110)
     for name, runs in curves.items():
         for n, (x, y) in enumerate(runs):
-            ax.plot(x, y, "-", color=colours[name], lw=1.2, alpha=0.75, label=name if n == 0 else None)
+            # a one-generation run (e.g. one long SAC training) is a single point: mark it, or it is invisible
+            ax.plot(x, y, "-o" if len(x) == 1 else "-", color=colours[name], lw=1.2, ms=5, alpha=0.75,
+                    label=name if n == 0 else None)
     ax.set_xlabel("env steps, pretraining included")
     ax.set_ylabel("cumulative best fitness")
     ax.set_title(title or "Cumulative best fitness against env steps (one line per seed)")
