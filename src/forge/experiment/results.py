@@ -24,7 +24,8 @@ class CellResult:
     cell: Cell
     group: str
     """The name the cell's runs share in tables and statistics (see :func:`group_name`)."""
-    run_dir: Path
+    experiment: Path
+    """The experiment directory the cell belongs to."""
     status: str
     best_per_generation: tuple[float | None, ...]
     """The fittest individual of each generation (the paper's post-peak plots show this one)."""
@@ -37,6 +38,10 @@ class CellResult:
     @property
     def final(self) -> float | None:
         return self.best_so_far[-1] if self.best_so_far else None
+
+    @property
+    def run_dir(self) -> Path:
+        return self.experiment / self.cell.path
 
     @property
     def pretraining_env_steps(self) -> int:
@@ -64,7 +69,7 @@ def read_cell(store: ExperimentStore, cell: Cell, spec: ExperimentSpec) -> CellR
     return CellResult(
         cell=cell,
         group=group_name(cell, spec),
-        run_dir=run.root,
+        experiment=store.root,
         status=str(state.get("status", "running")),
         best_per_generation=tuple(_num(g.get("best")) for g in generations),
         best_so_far=tuple(_num(g.get("best_so_far")) for g in generations),
@@ -98,7 +103,8 @@ def collect_many(roots: Sequence[str | Path]) -> tuple[list[tuple[Path, Experime
     tasks = sorted({spec.task for _, spec in specs})
     if len(tasks) > 1:
         raise ForgeError(f"these experiments are of different tasks ({', '.join(tasks)}); a report pools one task")
-    _check_poolable(results)
+    if len(specs) > 1:  # one experiment's cells are built from one spec: nothing to check, no config to read
+        _check_poolable(results)
     return specs, results
 
 

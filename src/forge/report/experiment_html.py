@@ -167,7 +167,6 @@ def build_experiment_report(
     for r in a["every"]:  # each cell's own page, linked from the table below
         build_report(r.run_dir)
     by_dir = {r.run_dir: r for r in a["every"]}
-    root_of = {root / cell.path: root for root, cell in cells}
     parts.append("<section id='cells'><h2>Cells</h2><table><tr>" + ("<th>experiment</th>" if several else "")
                  + "<th>cell</th><th>status</th><th>best per generation</th><th>final</th><th>report</th></tr>")
     for root, cell in cells:
@@ -195,7 +194,8 @@ def build_experiment_report(
         "probability_of_improvement": {k: e.to_dict() for k, e in a["improvement"].items()},
         "costs": a["costs"],
         "experiments": [str(root) for root, _ in specs],
-        "cells": {(f"{root_of[r.run_dir].name}/{r.cell.path}" if several else r.cell.path): {"status": r.status, "best_per_generation": list(r.best_per_generation),
-                                "best_so_far": list(r.best_so_far), "env_steps": list(r.env_steps)} for r in a["every"]},
+        "cells": {(f"{r.experiment.name}/{r.cell.path}" if several else r.cell.path): {
+            "status": r.status, "best_per_generation": list(r.best_per_generation),
+            "best_so_far": list(r.best_so_far), "env_steps": list(r.env_steps)} for r in a["every"]},
     })
     return html_path
