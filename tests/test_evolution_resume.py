@@ -11,6 +11,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from forge.evolution.store import RunStore
 
 def _designer() -> str:
@@ -106,23 +108,58 @@ def finished_fail(p: subprocess.Popen) -> str:
     return out
 
 
-def test_ctrl_c_stops_cleanly_and_resume_finishes(tmp_path):
+# SIGTERM to the whole process group (Slurm's preemption, `docker stop` of a container running forge)
+# also covers SIGTERM to the driver alone (`kill`, `timeout`): the workers ignore it either way
+STOPS = {
+    "ctrl-c": (signal.SIGINT, False, "Ctrl-C"),
+    "sigterm-to-the-group": (signal.SIGTERM, True, "SIGTERM"),
+}
+
+
+@pytest.mark.parametrize("stop", list(STOPS))
+def test_ctrl_c_or_sigterm_stops_cleanly_and_resume_finishes(tmp_path, stop):
+    sig, whole_group, named = STOPS[stop]
     run = tmp_path / "int"
     args = [a if a != "mutate" else "synthetic" for a in ARGS]  # the designer is not what this tests
-    # about 1.5 s per candidate, so the run is still going when Ctrl-C arrives after two of twelve,
+    # about 1.5 s per candidate, so the run is still going when the signal arrives after two of twelve,
     # even if this process is descheduled for seconds
     args = [a if a != "adapt.work_per_step=10" else "adapt.work_per_step=300" for a in args]
-    p = forge(*args, "--out", str(run))
+    p = forge(*args, "--out", str(run), start_new_session=True)
     store = RunStore(run)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and len(store.finished_ids()) < 2:
         time.sleep(0.1)
-    p.send_signal(signal.SIGINT)
+    time.sleep(0.3)  # into the next candidate, so a worker is training when the signal comes
+    if whole_group:
+        os.killpg(p.pid, sig)
+    else:
+        p.send_signal(sig)
     out, _ = p.communicate(timeout=60)
     assert p.returncode == 130, out
-    assert "forge resume" in " ".join(out.split())
+    text = " ".join(out.split())
+    assert "forge resume" in text and f"stopped by {named}" in text
     state = store.read_state()
     assert state["status"] == "interrupted"
-    assert all(store.read_result(i)["error"] is None for i in store.finished_ids())  # Ctrl-C failed nobody
+    assert all(store.read_result(i)["error"] is None for i in store.finished_ids())  # the stop failed nobody
     finished(forge("resume", str(run)))
     assert store.read_state()["status"] == "finished" and len(store.finished_ids()) == 12
+
+
+@pytest.mark.slow
+def test_sigterm_stops_a_run_on_ray_cleanly(tmp_path):
+    """ray.init installs a SIGTERM handler that exits without saving; FORGE's is put back after it."""
+    pytest.importorskip("ray")
+    run = tmp_path / "ray"
+    args = [a if a != "adapt.work_per_step=10" else "adapt.work_per_step=300" for a in ARGS]
+    args = [a if a != "mutate" else "synthetic" for a in args]
+    p = forge(*args, "--set", "executor.kind=ray", "--out", str(run), start_new_session=True)
+    store = RunStore(run)
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and len(store.finished_ids()) < 2:
+        time.sleep(0.1)
+    p.send_signal(signal.SIGTERM)
+    out, _ = p.communicate(timeout=120)
+    assert p.returncode == 130, out
+    assert "stopped by SIGTERM" in " ".join(out.split())
+    assert store.read_state()["status"] == "interrupted"
+    assert all(store.read_result(i)["error"] is None for i in store.finished_ids())

@@ -187,8 +187,8 @@ def _forge(*args: str) -> subprocess.Popen:
                             stderr=subprocess.STDOUT, text=True)
 
 
-def _experiment_args(root: Path) -> list[str]:
-    args = ["experiment", "--task", "cheetah-run", "--methods", "forge-island,prior-only", "--seeds", "0,1",
+def _experiment_args(root: Path, seeds: str = "0,1") -> list[str]:
+    args = ["experiment", "--task", "cheetah-run", "--methods", "forge-island,prior-only", "--seeds", seeds,
             "--designer", "synthetic", "--no-report", "--out", str(root)]
     for item in TINY[1:]:
         args += ["--set", item]
@@ -222,6 +222,26 @@ def test_killed_experiment_resumes_to_the_uninterrupted_result(tmp_path):
     assert r.wait(timeout=300) == 0, r.stdout.read()
     assert _snapshot(killed) == _snapshot(full)
     assert all(s.status == "finished" for s in cell_states(killed))
+
+
+def test_sigterm_stops_an_experiment_cleanly_and_resume_finishes_it(tmp_path):
+    root = tmp_path / "exp"
+    p = _forge(*_experiment_args(root, seeds="0"))
+    second_cell = RunStore(root / "prior-only" / "default" / "seed-0")
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and not second_cell.finished_ids():  # stop inside the second cell
+        time.sleep(0.05)
+    p.send_signal(signal.SIGTERM)
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode == 130, out
+    assert "stopped by SIGTERM" in out and f"forge experiment resume {root}" in " ".join(out.split())
+    states = {s.cell.path: s.status for s in cell_states(root)}
+    assert states == {"forge-island/default/seed-0": "finished",
+                      "prior-only/default/seed-0": "interrupted"}  # saved, not left "running"
+    assert all(second_cell.read_result(i)["error"] is None for i in second_cell.finished_ids())
+    r = _forge("experiment", "resume", str(root), "--no-report")
+    assert r.wait(timeout=300) == 0, r.stdout.read()
+    assert all(s.status == "finished" for s in cell_states(root))
 
 
 def test_cells_as_ray_tasks_give_the_serial_result(tmp_path):

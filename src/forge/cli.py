@@ -151,6 +151,9 @@ def _load_commands() -> None:
 
 
 def main() -> None:
+    from forge.stopping import stop_on_sigterm
+
+    stop_on_sigterm()  # a scheduler's SIGTERM saves and stops a run as Ctrl-C does
     build_app()()
 
 

@@ -16,4 +16,4 @@ class UnknownTaskError(ForgeError):
 
 
 class Interrupted(ForgeError):
-    """The user stopped a long job (Ctrl-C) after it saved its progress; the CLI exits with status 130."""
+    """The user or a scheduler stopped a long job (Ctrl-C, SIGTERM) after it saved its progress; the CLI exits with status 130."""

@@ -52,13 +52,14 @@ from forge.evolution.store import RunStore
 from forge.execution.base import Executor
 from forge.execution.jobs import CandidateJob, task_file_payload
 from forge.rewards.stats import format_component_stats
+from forge.stopping import stopped_by
 from forge.tasks.spec import TaskSpec
 
 log = logging.getLogger(__name__)
 
 
 class RunInterrupted(Interrupted):
-    """Ctrl-C stopped the run; everything finished so far is on disk."""
+    """Ctrl-C or SIGTERM stopped the run; everything finished so far is on disk."""
 
 
 # --- observers ---------------------------------------------------------------------------------
@@ -189,11 +190,11 @@ class Evolution:
                 self.observer.generation_end(summary)
             state["status"] = "finished"
             self._save_state(state)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as stop:
             state["status"] = "interrupted"
             self._save_state(state)
             raise RunInterrupted(
-                f"stopped by Ctrl-C; finished individuals are kept, continue with: forge resume {self.store.root}"
+                f"stopped by {stopped_by(stop)}; finished individuals are kept, continue with: forge resume {self.store.root}"
             ) from None
         finally:
             if self._owns_executor and self._executor is not None:

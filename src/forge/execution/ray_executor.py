@@ -17,6 +17,7 @@ from forge.adapt.candidate import CandidateResult
 from forge.errors import ForgeError
 from forge.execution.base import EventCallback, ResultCallback
 from forge.execution.jobs import DEFAULT_TRAINER, CandidateJob, Trainer, load_prior, payload_to_result, run_job, set_threads
+from forge.stopping import sigterm_kept
 
 log = logging.getLogger(__name__)
 
@@ -141,7 +142,8 @@ class RayExecutor:
                     kwargs["num_cpus"] = local_num_cpus
                 if runtime_env is not None:
                     kwargs["runtime_env"] = runtime_env
-                self.ray.init(**kwargs)
+                with sigterm_kept():
+                    self.ray.init(**kwargs)
             except (ConnectionError, RuntimeError, ValueError) as exc:
                 raise RayUnavailableError(
                     f"cannot connect to Ray at {address or 'a local instance'} ({exc}); start one with `ray start --head` "

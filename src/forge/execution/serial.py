@@ -28,6 +28,7 @@ from forge.execution.jobs import (
     run_job,
     set_threads,
 )
+from forge.stopping import ignore_stop_signals
 
 log = logging.getLogger(__name__)
 PriorLoader = Callable[[str, str], Any]
@@ -51,7 +52,7 @@ def _worker_main(conn: Any, trainer: str | Trainer, prior_dir: str | None, devic
         os.dup2(fd, 1)
         os.dup2(fd, 2)
         os.close(fd)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C belongs to the driver, which stops us cleanly
+    ignore_stop_signals()  # Ctrl-C and SIGTERM belong to the driver, which stops us cleanly
     set_threads(threads)
     dev = device or default_device()
     prior: Any = None

@@ -16,10 +16,15 @@ from typing import Any, Mapping
 from forge.errors import ConfigError, ForgeError, Interrupted
 from forge.experiment.spec import Cell, ExperimentSpec
 from forge.experiment.store import CellState, ExperimentStore
+from forge.stopping import sigterm_kept, stopped_by
 
 
 class ExperimentIncomplete(ForgeError):
     """Some cells failed; the rest are finished and kept."""
+
+
+def _resume_hint(store: ExperimentStore) -> str:
+    return f"finished cells and individuals are kept; continue the experiment with: forge experiment resume {store.root}"
 
 
 # ------------------------------------------------------------------------------------ one cell
@@ -96,8 +101,8 @@ def run_experiment(
             store.write_errors(errors)
             try:
                 run_cell(spec, cell, store.root, observer=cell_observer, trainer=trainer)
-            except Interrupted:
-                raise  # Ctrl-C: the cell saved its progress; the whole experiment stops here
+            except Interrupted as stop:  # Ctrl-C or SIGTERM: the cell saved its progress; the experiment stops
+                raise Interrupted(f"{stop}\n{_resume_hint(store)}") from None
             except Exception as exc:  # noqa: BLE001 - a crash inside one cell (a lost Ray node, a bug) costs that cell only
                 errors[cell.path] = error_text(exc)
                 store.write_errors(errors)
@@ -144,7 +149,8 @@ def _run_on_ray(
     ray = _import_ray()
     owns = not ray.is_initialized()
     if owns:
-        ray.init(address=spec.ray_address, include_dashboard=False, log_to_driver=False)
+        with sigterm_kept():
+            ray.init(address=spec.ray_address, include_dashboard=False, log_to_driver=False)
     remote = ray.remote(num_cpus=1)(_remote_cell)
     queue, running = list(todo), {}
     spec_dict = spec.to_dict()
@@ -164,6 +170,8 @@ def _run_on_ray(
                     store.write_errors(errors)
                 observer.cell_end(store.state(cell, generations[cell.path]))
             observer.poll([store.state(c, generations[c.path]) for c in running.values()])
+    except KeyboardInterrupt as stop:  # the running cells are cancelled; each keeps its finished individuals
+        raise Interrupted(f"stopped by {stopped_by(stop)}\n{_resume_hint(store)}") from None
     finally:
         for ref in running:
             ray.cancel(ref, force=True)
