@@ -35,6 +35,26 @@ def _import_ray() -> Any:
         raise RayUnavailableError("the ray executor needs Ray; install it with pip install 'ray[default]'") from None
 
 
+def open_ray(address: str | None, **init_options: Any) -> tuple[Any, bool]:
+    """The ``ray`` module, connected, and whether this call opened the connection (its caller then
+    closes it with ``ray.shutdown``). A process already connected (a script that called ``ray.init``
+    itself) keeps its connection. ``address`` None starts a local instance; an unreachable cluster
+    is a :class:`RayUnavailableError` that says how to start one, not Ray's traceback. FORGE's SIGTERM
+    handling survives ``ray.init``, which installs a handler that exits without saving the run."""
+    ray = _import_ray()
+    if ray.is_initialized():
+        return ray, False
+    try:
+        with sigterm_kept():
+            ray.init(address=address, include_dashboard=False, **init_options)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise RayUnavailableError(
+            f"cannot connect to Ray at {address or 'a local instance'} ({exc}); start one with `ray start --head` "
+            "or check --ray-address"
+        ) from None
+    return ray, True
+
+
 def _task_body(job: CandidateJob, trainer: str | Trainer, prior: Any, events: Any, threads: int | None) -> dict[str, Any]:
     """Runs inside a Ray worker: set threads from the resources this task holds, then train."""
     import ray
@@ -114,7 +134,6 @@ class RayExecutor:
         infra_retries: int = 2,
         py_modules: tuple[str, ...] = (),
     ) -> None:
-        self.ray = _import_ray()
         self.trainer = trainer
         self.prior_dir = prior_dir
         self.num_cpus = float(num_cpus)
@@ -124,32 +143,21 @@ class RayExecutor:
         self.prior_loader = prior_loader or load_prior
         self.max_retries = max_retries
         self.infra_retries = int(infra_retries)
-        self._owns_ray = False
         # local package folders Ray zips, uploads once and puts on every worker's path; Ray takes local
         # folders only for the whole job, so they go to the connection this executor opens
         runtime_env = {"py_modules": [str(Path(m).resolve()) for m in py_modules]} if py_modules else None
-        if runtime_env is not None and self.ray.is_initialized():
+        if runtime_env is not None and _import_ray().is_initialized():
             raise RayUnavailableError(
                 "executor.py_modules needs the executor to open the Ray connection, but Ray is already "
                 "initialised in this process; pass runtime_env={'py_modules': [...]} to your own ray.init"
             )
-        if not self.ray.is_initialized():
-            try:
-                # worker stdout (MuJoCo notices, per-task prints) would break the live view; -v shows it
-                kwargs: dict[str, Any] = {"address": address, "include_dashboard": False,
-                                          "log_to_driver": logging.getLogger().isEnabledFor(logging.INFO)}
-                if address is None and local_num_cpus is not None:
-                    kwargs["num_cpus"] = local_num_cpus
-                if runtime_env is not None:
-                    kwargs["runtime_env"] = runtime_env
-                with sigterm_kept():
-                    self.ray.init(**kwargs)
-            except (ConnectionError, RuntimeError, ValueError) as exc:
-                raise RayUnavailableError(
-                    f"cannot connect to Ray at {address or 'a local instance'} ({exc}); start one with `ray start --head` "
-                    "or check --ray-address"
-                ) from None
-            self._owns_ray = True
+        # worker stdout (MuJoCo notices, per-task prints) would break the live view; -v shows it
+        options: dict[str, Any] = {"log_to_driver": logging.getLogger().isEnabledFor(logging.INFO)}
+        if address is None and local_num_cpus is not None:
+            options["num_cpus"] = local_num_cpus
+        if runtime_env is not None:
+            options["runtime_env"] = runtime_env
+        self.ray, self._owns_ray = open_ray(address, **options)
         self._prior_ref: Any = None
         self._events: Any = None
         self._remote = self.ray.remote(_task_body)

@@ -16,7 +16,7 @@ from typing import Any, Mapping
 from forge.errors import ConfigError, ForgeError, Interrupted
 from forge.experiment.spec import Cell, ExperimentSpec
 from forge.experiment.store import CellState, ExperimentStore
-from forge.stopping import sigterm_kept, stopped_by
+from forge.stopping import stopped_by
 
 
 class ExperimentIncomplete(ForgeError):
@@ -144,13 +144,9 @@ def _run_on_ray(
     observer: ExperimentObserver, generations: Mapping[str, int],
 ) -> None:
     """Cells as Ray tasks, ``spec.cell_workers`` at once; each task runs its cell's whole loop."""
-    from forge.execution.ray_executor import _import_ray
+    from forge.execution.ray_executor import open_ray
 
-    ray = _import_ray()
-    owns = not ray.is_initialized()
-    if owns:
-        with sigterm_kept():
-            ray.init(address=spec.ray_address, include_dashboard=False, log_to_driver=False)
+    ray, owns = open_ray(spec.ray_address, log_to_driver=False)
     remote = ray.remote(num_cpus=1)(_remote_cell)
     queue, running = list(todo), {}
     spec_dict = spec.to_dict()
