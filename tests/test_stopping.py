@@ -9,7 +9,7 @@ import time
 import pytest
 
 from forge import stopping
-from forge.stopping import Terminated, sigterm_kept, stop_on_sigterm, stopped_by, stops_on_sigterm
+from forge.stopping import Terminated, sigterm_kept, stop_on_sigterm, stopped_by, stops_between_steps, stops_on_sigterm
 
 
 @pytest.fixture
@@ -53,3 +53,34 @@ def test_a_handler_that_is_not_forges_is_left_alone(sigterm_restored):
     with sigterm_kept():
         _install_foreign_handler()
     assert not stops_on_sigterm() and signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
+
+
+def test_inside_stops_between_steps_the_first_signal_is_noted_and_a_second_stops_at_once(sigterm_restored):
+    stop_on_sigterm()
+    with stops_between_steps() as request:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)  # delivered; nothing raised
+        assert request.requested and isinstance(request.interrupt(), Terminated)
+        with pytest.raises(Terminated):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # as after FORGE's own handler: the next one kills
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+    with stops_between_steps() as request:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)
+        assert request.requested and type(request.interrupt()) is KeyboardInterrupt
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_stops_between_steps_leaves_handlers_it_does_not_own(sigterm_restored):
+    import threading
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # library use: FORGE never installed its SIGTERM handler
+    with stops_between_steps() as request:
+        assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL and not request.requested
+    seen = []
+    worker = threading.Thread(target=lambda: seen.append(stops_between_steps().__enter__().requested))
+    worker.start(), worker.join()
+    assert seen == [False]  # off the main thread signals cannot be handled: never requested

@@ -14,6 +14,7 @@ from __future__ import annotations
 import signal
 import threading
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any, Iterator
 
 
@@ -59,6 +60,54 @@ def sigterm_kept() -> Iterator[None]:
     finally:
         if ours:
             signal.signal(signal.SIGTERM, _on_sigterm)
+
+
+@dataclass
+class StopRequest:
+    """A Ctrl-C or SIGTERM noted by :func:`stops_between_steps`, acted on by the loop at its next step
+    boundary."""
+
+    signum: int | None = None
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
+
+    def interrupt(self) -> KeyboardInterrupt:
+        """The exception the signal would have raised at once (:func:`stopped_by` names it)."""
+        return Terminated() if self.signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+@contextmanager
+def stops_between_steps() -> Iterator[StopRequest]:
+    """Inside the block, the first Ctrl-C (or SIGTERM, where FORGE handles it) is only noted, so that a
+    training loop can save its state at a step boundary: an interrupt in the middle of a step (one
+    network updated, the other not) would leave a checkpoint that no uninterrupted run ever had. The
+    loop checks ``request.requested`` after each step; a second signal stops at once, as without the
+    block. Outside the main thread (where signals cannot be handled) the request is never set."""
+    request = StopRequest()
+    if threading.current_thread() is not threading.main_thread():
+        yield request
+        return
+    caught = [s for s, ours in ((signal.SIGINT, signal.getsignal(signal.SIGINT) is signal.default_int_handler),
+                                (signal.SIGTERM, stops_on_sigterm())) if ours]
+    previous = {s: signal.getsignal(s) for s in caught}
+
+    def note(signum: int, frame: Any) -> None:
+        if request.requested:
+            raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+        request.signum = signum
+        if signum == signal.SIGTERM:
+            _received.set()
+
+    for s in caught:
+        signal.signal(s, note)
+    try:
+        yield request
+    finally:
+        for s, handler in previous.items():
+            # after a SIGTERM a second one kills, as after FORGE's own handler
+            signal.signal(s, signal.SIG_DFL if s == signal.SIGTERM and request.signum == s else handler)
 
 
 def ignore_stop_signals() -> None:

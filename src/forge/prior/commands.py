@@ -31,6 +31,9 @@ def register(app: typer.Typer) -> None:
         seed: Optional[int] = typer.Option(None, "--seed", help="Random seed."),
         device: Optional[str] = typer.Option(None, "--device", help="auto, cpu or cuda[:N]."),
         overrides: Optional[List[str]] = typer.Option(None, "--set", help="Override any PriorConfig field: key=value (repeatable)."),
+        checkpoint_every: int = typer.Option(
+            10_000, "--checkpoint-every", help="Save the training every N gradient steps (0: only on Ctrl-C/SIGTERM); a rerun continues from it."
+        ),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     ) -> None:
         """Pretrain a skill prior: RND exploration, optional expert data, then HILP features + SF agent."""
@@ -57,7 +60,7 @@ def register(app: typer.Typer) -> None:
                               f"{', '.join(i['id'] for i in provenance['individuals'])} into {path}")
             prior = pretrain(embodiment, cfg, out_dir, buffer_variant=buffer, expert=demos,
                              expert_episodes=episodes, progress=not quiet, explore_from=explore_from,
-                             provenance=provenance)
+                             provenance=provenance, checkpoint_every=checkpoint_every)
             t = prior.manifest.get("training", {})
             out.print(
                 f"prior for [bold]{embodiment}[/] written to {out_dir}: {len(prior.buffer)} transitions, "

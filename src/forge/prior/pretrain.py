@@ -3,11 +3,15 @@
 Phase outputs live in the prior directory: ``explore/`` (the RND buffer), ``expert/`` (demonstrations
 turned into a buffer) and finally the artifact itself (``manifest.json`` last). A phase whose
 directory is complete (its ``buffer.json`` exists) is skipped on the next call, so a run killed
-during training continues from the finished buffers instead of exploring again.
+during training continues from the finished buffers instead of exploring again. Training itself
+saves ``train_checkpoint.pt`` every ``checkpoint_every`` gradient steps and when Ctrl-C or SIGTERM
+stops it (at a step boundary), and continues from there bit for bit; the checkpoint is deleted once
+the prior is written.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import os
@@ -18,8 +22,8 @@ from typing import Any, Callable, Mapping
 import numpy as np
 import torch
 
-from forge.errors import ForgeError
-from forge.io import atomic_write_json, atomic_write_text, read_json
+from forge.errors import ForgeError, Interrupted
+from forge.io import atomic_write_bytes, atomic_write_json, atomic_write_text, read_json
 from forge.prior.artifact import MANIFEST, SkillPrior
 from forge.prior.buffer import EpisodeBuffer, TorchTransitions
 from forge.prior.config import BUFFER_VARIANTS, PriorConfig
@@ -27,6 +31,7 @@ from forge.prior.hilp import HILP
 from forge.prior.rnd import _Bar, explore
 from forge.prior.sf import SFAgent
 from forge.prior.recording import unit_action_scale
+from forge.stopping import stopped_by, stops_between_steps
 
 log = logging.getLogger(__name__)
 
@@ -34,6 +39,10 @@ EXPLORE_DIR = "explore"
 EXPERT_DIR = "expert"
 RUN_FILE = "pretrain.json"
 METRICS_FILE = "train_metrics.jsonl"
+TRAIN_CHECKPOINT = "train_checkpoint.pt"
+CHECKPOINT_EVERY = 10_000
+RESUMABLE_CHANGES = ("device", "threads", "train_steps")
+"""Settings a checkpointed training may continue under: where it runs, and how long it goes on."""
 EXPLORE_KEYS = ("seed", "explore_steps", "seed_steps", "explore_hidden_dim", "explore_lr", "explore_batch_size",
                 "explore_update_every", "explore_gamma", "explore_noise_std", "explore_episode_steps",
                 "explore_truncate_stuck", "rnd_hidden", "rnd_out", "rnd_lr", "obs_clip")
@@ -87,6 +96,32 @@ class PriorTrainer:
         self.cov = torch.eye(d, device=device)
         self.cov_pinv = torch.eye(d, device=device)
         self.steps = 0
+        self.wall_s = 0.0  # training wall time over every session of a resumed training
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything the next gradient step depends on, so that a restored trainer continues exactly
+        as an uninterrupted one would (optimiser moments, the sampling generator, Σ, the counters)."""
+        return {
+            "steps": self.steps, "wall_s": self.wall_s, "generator": self.gen.get_state(),
+            "cov": self.cov, "cov_pinv": self.cov_pinv,
+            "hilp": self.hilp.state_dict(), "hilp_opt": self.hilp.opt.state_dict(),
+            "hilp_mean_initialised": self.hilp.mean_initialised,
+            "agent": self.agent.state_dict(), "actor_opt": self.agent.actor_opt.state_dict(),
+            "sf_opt": self.agent.sf_opt.state_dict(), "agent_updates": self.agent.updates,
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        self.hilp.load_state_dict(state["hilp"])
+        self.hilp.opt.load_state_dict(state["hilp_opt"])
+        self.hilp.mean_initialised = bool(state["hilp_mean_initialised"])
+        self.agent.load_state_dict(state["agent"])
+        self.agent.actor_opt.load_state_dict(state["actor_opt"])
+        self.agent.sf_opt.load_state_dict(state["sf_opt"])
+        self.agent.updates = int(state["agent_updates"])
+        self.gen.set_state(state["generator"])
+        self.cov = state["cov"].to(self.device)
+        self.cov_pinv = state["cov_pinv"].to(self.device)
+        self.steps, self.wall_s = int(state["steps"]), float(state["wall_s"])
 
     def refresh_cov(self, samples: int | None = None) -> None:
         """Σ = E[φ̃φ̃ᵀ] over ~cov_samples buffer states, with its pseudo-inverse cached."""
@@ -111,26 +146,46 @@ class PriorTrainer:
         return out
 
     def train(self, steps: int, progress: bool = True, log_every: int = 500,
-              on_log: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+              on_log: Callable[[dict[str, Any]], None] | None = None,
+              checkpoint: Callable[[], None] | None = None, checkpoint_every: int = 0) -> dict[str, Any]:
+        """Train until ``self.steps == steps`` (a restored trainer goes on from its step count).
+
+        ``checkpoint`` is called every ``checkpoint_every`` steps (0: never) and, before the
+        ``KeyboardInterrupt`` is re-raised, when Ctrl-C or SIGTERM stops the training: the signal
+        is acted on between two steps, so the saved state is one an uninterrupted run passes through.
+        """
         bar = _Bar(steps, "pretrain", progress)
-        t0 = time.perf_counter()
+        start, t0 = self.steps, time.perf_counter()
         last: dict[str, float] = {}
+
+        def elapsed() -> float:
+            return time.perf_counter() - t0
+
         try:
-            for i in range(steps):
-                out = self.step()
-                if (i + 1) % log_every == 0 or i + 1 == steps:
-                    last = {k: float(v) for k, v in out.items()}
-                    rate = (i + 1) / max(time.perf_counter() - t0, 1e-9)
-                    row = {"step": self.steps, "grad_steps_per_s": rate, **last}
-                    if on_log:
-                        on_log(row)
-                    bar.update(i + 1, info=f"{rate:,.0f} grad steps/s  phi {last['phi_loss']:.3f}  sf {last['sf_loss']:.3f}")
+            with stops_between_steps() as stop:
+                while self.steps < steps:
+                    out = self.step()
+                    i = self.steps
+                    if i % log_every == 0 or i == steps:
+                        last = {k: float(v) for k, v in out.items()}
+                        rate = (i - start) / max(elapsed(), 1e-9)
+                        if on_log:
+                            on_log({"step": i, "grad_steps_per_s": rate, **last})
+                        bar.update(i, info=f"{rate:,.0f} grad steps/s  phi {last['phi_loss']:.3f}  sf {last['sf_loss']:.3f}")
+                    if stop.requested or (checkpoint_every and i % checkpoint_every == 0 and i < steps):
+                        if checkpoint:
+                            self.wall_s, t0 = self.wall_s + elapsed(), time.perf_counter()
+                            start = i
+                            checkpoint()
+                        if stop.requested:
+                            raise stop.interrupt()
         finally:
             bar.close()
-        wall = time.perf_counter() - t0
+        self.wall_s += elapsed()
         self.refresh_cov(max(self.cfg.cov_samples, 1))  # final Σ from the frozen φ and μ
-        return {"grad_steps": steps, "wall_time_s": wall, "grad_steps_per_s": steps / wall if wall > 0 else 0.0,
-                "final_losses": last}
+        wall = self.wall_s
+        return {"grad_steps": self.steps, "wall_time_s": wall,
+                "grad_steps_per_s": self.steps / wall if wall > 0 else 0.0, "final_losses": last}
 
     def to_prior(self, config: PriorConfig, manifest: dict[str, Any]) -> SkillPrior:
         phi = self.hilp.phi.member(0).eval()
@@ -164,6 +219,37 @@ def _check_run(out: Path, record: dict[str, Any]) -> None:
     atomic_write_json(path, record)
 
 
+def _checkpoint_bytes(trainer: PriorTrainer, config: PriorConfig, metric_rows: list[str]) -> bytes:
+    blob = io.BytesIO()
+    torch.save({"trainer": trainer.state_dict(), "config": config.to_dict(), "metric_rows": list(metric_rows)}, blob)
+    return blob.getvalue()
+
+
+def _resume_training(trainer: PriorTrainer, path: Path, config: PriorConfig) -> list[str]:
+    """Restore ``trainer`` from the checkpoint at ``path`` (if any); return the metric rows logged so far."""
+    if not path.is_file():
+        return []
+    try:
+        saved = torch.load(path, map_location=trainer.device, weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - a damaged file is named, with the way out
+        # torch's own message (about weights_only) would suggest unpickling the file; it is FORGE's to read
+        raise ForgeError(f"cannot read the training checkpoint {path}: damaged, or not one FORGE wrote "
+                         f"({type(exc).__name__}); delete it to train the prior from its first gradient step "
+                         "(the buffers are kept)") from None
+    ours = {k: v for k, v in config.to_dict().items() if k not in RESUMABLE_CHANGES}
+    theirs = {k: v for k, v in saved["config"].items() if k not in RESUMABLE_CHANGES}
+    diff = sorted(k for k in ours.keys() | theirs.keys() if ours.get(k) != theirs.get(k))
+    if diff:
+        raise ForgeError(f"{path} holds a training made with other settings ({', '.join(diff)}); pass the same settings "
+                         "to continue it, or delete the file to train from the first gradient step")
+    if saved["trainer"]["steps"] > config.train_steps:
+        raise ForgeError(f"{path} is at gradient step {saved['trainer']['steps']:,}, past --train-steps "
+                         f"{config.train_steps:,}; pass at least that many, or delete the file to train again")
+    trainer.load_state_dict(saved["trainer"])
+    log.info("training continues from gradient step %d (%s)", trainer.steps, path)
+    return list(saved["metric_rows"])
+
+
 def pretrain(
     embodiment: str,
     config: PriorConfig,
@@ -174,6 +260,7 @@ def pretrain(
     progress: bool = True,
     explore_from: str | Path | None = None,
     provenance: Mapping[str, Any] | None = None,
+    checkpoint_every: int = CHECKPOINT_EVERY,
 ) -> SkillPrior:
     """Build the prior of ``embodiment`` in ``out_dir`` and return it (loaded from disk if already done).
 
@@ -186,6 +273,10 @@ def pretrain(
     and its cost is counted once. ``provenance`` is stored in the manifest; its
     ``upstream_env_steps`` (e.g. the FORGE run whose policies supplied the demonstrations) is added
     to the manifest's ``pretraining_env_steps``, the count every run's cost table starts from.
+
+    Training saves a checkpoint every ``checkpoint_every`` gradient steps (0: only when stopped) and
+    on Ctrl-C or SIGTERM, which end the call with :class:`~forge.errors.Interrupted`; calling again
+    with the same arguments continues. Exploration stopped part-way starts again from its first step.
     """
     from forge.tasks import embodiment_tasks, get_embodiment
 
@@ -193,6 +284,8 @@ def pretrain(
         raise ForgeError(f"unknown buffer variant {buffer_variant!r}; choose one of {', '.join(BUFFER_VARIANTS)}")
     if "expert" in buffer_variant and not expert:
         raise ForgeError(f"buffer variant {buffer_variant!r} needs demonstrations; pass --expert DATASET_ID_OR_FILE")
+    if checkpoint_every < 0:
+        raise ForgeError(f"checkpoint_every must be >= 0 (0: save the training only when stopped), got {checkpoint_every}")
     emb = get_embodiment(embodiment)
     out = Path(out_dir)
     if (out / MANIFEST).is_file():
@@ -225,7 +318,12 @@ def pretrain(
             if explore_from:
                 rnd_buf = exploration_of(explore_from, embodiment)
             else:
-                rnd_buf, _ = explore(embodiment, config, progress=progress, device=device)
+                try:
+                    rnd_buf, _ = explore(embodiment, config, progress=progress, device=device)
+                except KeyboardInterrupt as stop:
+                    raise Interrupted(
+                        f"stopped by {stopped_by(stop)} during exploration, which is not saved part-way; run the "
+                        f"same forge pretrain command to explore again in {out}") from None
             rnd_buf.save(phase)
         summary["explore"] = rnd_buf.meta.get("explore", {})
         parts.append(rnd_buf)
@@ -244,14 +342,23 @@ def pretrain(
 
     buffer = parts[0] if len(parts) == 1 else _concat(parts)
     trainer = PriorTrainer(buffer, config, centre, half, device)
-    metrics_path = out / METRICS_FILE
-    rows: list[str] = []
+    checkpoint_path = out / TRAIN_CHECKPOINT
+    rows = _resume_training(trainer, checkpoint_path, config)
 
     def on_log(row: dict[str, Any]) -> None:
         rows.append(json.dumps(row))
 
-    summary["train"] = trainer.train(config.train_steps, progress=progress, on_log=on_log)
-    atomic_write_text(metrics_path, "\n".join(rows) + ("\n" if rows else ""))
+    def save_checkpoint() -> None:
+        atomic_write_bytes(checkpoint_path, _checkpoint_bytes(trainer, config, rows))
+
+    try:
+        summary["train"] = trainer.train(config.train_steps, progress=progress, on_log=on_log,
+                                         checkpoint=save_checkpoint, checkpoint_every=checkpoint_every)
+    except KeyboardInterrupt as stop:
+        raise Interrupted(
+            f"stopped by {stopped_by(stop)} at gradient step {trainer.steps:,} of {config.train_steps:,}; the buffers "
+            f"and the training so far are kept in {out}: run the same forge pretrain command to continue") from None
+    atomic_write_text(out / METRICS_FILE, "\n".join(rows) + ("\n" if rows else ""))
     manifest = {
         "embodiment": embodiment,
         "tasks": [t.name for t in embodiment_tasks(embodiment)],
@@ -272,6 +379,7 @@ def pretrain(
                                          + int((provenance or {}).get("upstream_env_steps", 0)))
     prior = trainer.to_prior(config, manifest)
     prior.save(out)
+    checkpoint_path.unlink(missing_ok=True)  # the prior is complete (manifest written last)
     return prior
 
 

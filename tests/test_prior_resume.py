@@ -1,0 +1,168 @@
+"""Prior training stopped part-way (Ctrl-C, SIGTERM, a kill after a periodic checkpoint) continues bit
+for bit: the prior written after a resume equals the one of an uninterrupted pretraining."""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import sys
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from forge.cli import build_app
+from forge.errors import ForgeError, Interrupted
+from forge.prior import PriorConfig, PriorTrainer, pretrain
+from forge.prior.pretrain import METRICS_FILE, TRAIN_CHECKPOINT
+from forge.prior.rnd import explore
+from forge.stopping import Terminated, stop_on_sigterm
+
+TINY = dict(explore_steps=600, seed_steps=300, train_steps=120, hidden_dim=32, phi_hidden_dim=32, feature_dim=8,
+            explore_hidden_dim=32, rnd_hidden=32, rnd_out=16, batch_size=32, explore_batch_size=32, cov_samples=200,
+            cov_refresh=25, explore_truncate_stuck=0, threads=1, device="cpu")
+
+
+def tiny_config(**kw) -> PriorConfig:
+    return PriorConfig.from_preset("cpu", **{**TINY, **kw})
+
+
+@pytest.fixture(scope="module")
+def buffer():
+    buf, _ = explore("cheetah", tiny_config(), progress=False, device="cpu")
+    return buf
+
+
+def trainer(buffer, **kw) -> PriorTrainer:
+    return PriorTrainer(buffer, tiny_config(**kw), np.zeros(6, np.float32), np.ones(6, np.float32), "cpu")
+
+
+def tensors(t: PriorTrainer) -> dict[str, torch.Tensor]:
+    out = {f"hilp.{k}": v for k, v in t.hilp.state_dict().items()}
+    out.update({f"agent.{k}": v for k, v in t.agent.state_dict().items()})
+    out.update(cov=t.cov, cov_pinv=t.cov_pinv)
+    return out
+
+
+@pytest.fixture
+def signals_restored():
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    yield
+    for s, handler in saved.items():
+        signal.signal(s, handler)
+    from forge import stopping
+
+    stopping._received.clear()
+
+
+def signal_at_step(monkeypatch, step: int, signum: int = signal.SIGINT) -> None:
+    """The signal arrives in the middle of gradient step ``step`` (between its φ and ψ updates)."""
+    real_update = PriorTrainer.step
+
+    def step_with_signal(self):
+        if self.steps + 1 == step:
+            os.kill(os.getpid(), signum)
+        return real_update(self)
+
+    monkeypatch.setattr(PriorTrainer, "step", step_with_signal)
+
+
+def test_a_trainer_restored_from_its_checkpoint_continues_bit_for_bit(buffer, monkeypatch, signals_restored):
+    straight = trainer(buffer)
+    straight.train(120, progress=False)
+
+    stopped, saved = trainer(buffer), []
+
+    def checkpoint() -> None:
+        blob = io.BytesIO()
+        torch.save(stopped.state_dict(), blob)
+        saved.append((stopped.steps, blob.getvalue()))
+
+    signal_at_step(monkeypatch, 70)
+    with pytest.raises(KeyboardInterrupt):
+        stopped.train(120, progress=False, checkpoint=checkpoint, checkpoint_every=50)
+    monkeypatch.undo()
+    assert [s for s, _ in saved] == [50, 70]  # the periodic one, then the stop's, after step 70 completed
+
+    for steps_at, blob in saved:  # from the stop, and from the periodic save (what a SIGKILL leaves)
+        resumed = trainer(buffer)
+        resumed.load_state_dict(torch.load(io.BytesIO(blob), weights_only=True))
+        assert resumed.steps == steps_at
+        summary = resumed.train(120, progress=False)
+        assert summary["grad_steps"] == 120
+        want, got = tensors(straight), tensors(resumed)
+        assert want.keys() == got.keys()
+        for k in want:
+            assert torch.equal(want[k], got[k]), k
+
+
+def test_pretrain_stopped_by_sigterm_resumes_to_the_uninterrupted_prior(tmp_path, monkeypatch, signals_restored):
+    cfg = tiny_config()
+    reference = tmp_path / "straight"
+    pretrain("cheetah", cfg, reference, progress=False)
+
+    out = tmp_path / "stopped"
+    stop_on_sigterm()
+    signal_at_step(monkeypatch, 80, signal.SIGTERM)
+    with pytest.raises(Interrupted, match="stopped by SIGTERM at gradient step 80 of 120") as caught:
+        pretrain("cheetah", cfg, out, progress=False, checkpoint_every=0)
+    assert "run the same forge pretrain command" in str(caught.value)
+    assert not isinstance(caught.value, Terminated)
+    assert (out / TRAIN_CHECKPOINT).is_file() and not (out / "manifest.json").exists()
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # a second SIGTERM would have killed
+    monkeypatch.undo()
+
+    def no_explore(*a, **k):
+        raise AssertionError("exploration ran again")
+
+    monkeypatch.setattr(sys.modules["forge.prior.pretrain"], "explore", no_explore)
+    prior = pretrain("cheetah", cfg, out, progress=False)
+    assert (out / "networks.safetensors").read_bytes() == (reference / "networks.safetensors").read_bytes()
+    assert not (out / TRAIN_CHECKPOINT).exists()  # gone once the prior is written
+    assert prior.manifest["training"]["train"]["grad_steps"] == 120
+    steps = lambda d: [line.split(",")[0] for line in (d / METRICS_FILE).read_text().splitlines()]  # noqa: E731
+    assert steps(out) == steps(reference)  # the rows logged before the stop are kept
+
+
+def test_a_checkpoint_from_other_settings_is_refused_and_a_longer_training_continues(tmp_path, monkeypatch,
+                                                                                      signals_restored):
+    out = tmp_path / "p"
+    signal_at_step(monkeypatch, 40)
+    with pytest.raises(Interrupted, match="stopped by Ctrl-C at gradient step 40 of 120"):
+        pretrain("cheetah", tiny_config(), out, progress=False)
+    monkeypatch.undo()
+    with pytest.raises(ForgeError, match=r"other settings \(lr\)"):
+        pretrain("cheetah", tiny_config(lr=1e-3), out, progress=False)
+    with pytest.raises(ForgeError, match="past --train-steps"):
+        pretrain("cheetah", tiny_config(train_steps=30), out, progress=False)
+    prior = pretrain("cheetah", tiny_config(train_steps=150), out, progress=False)
+    assert prior.manifest["training"]["train"]["grad_steps"] == 150
+
+
+def test_a_damaged_checkpoint_is_named_with_the_way_out(tmp_path, monkeypatch, signals_restored):
+    out = tmp_path / "p"
+    signal_at_step(monkeypatch, 10)
+    with pytest.raises(Interrupted):
+        pretrain("cheetah", tiny_config(), out, progress=False)
+    monkeypatch.undo()
+    (out / TRAIN_CHECKPOINT).write_bytes(b"not a checkpoint")
+    with pytest.raises(ForgeError, match=f"cannot read the training checkpoint {out / TRAIN_CHECKPOINT}.*delete it"):
+        pretrain("cheetah", tiny_config(), out, progress=False)
+    with pytest.raises(ForgeError, match="checkpoint_every must be >= 0"):
+        pretrain("cheetah", tiny_config(), out, progress=False, checkpoint_every=-1)
+
+
+def test_forge_pretrain_ctrl_c_exits_130_and_names_the_way_on(tmp_path, monkeypatch, signals_restored):
+    out = tmp_path / "p"
+    args = ["pretrain", "--embodiment", "cheetah", "--out", str(out), "--quiet", "--checkpoint-every", "0",
+            *[a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]]
+    signal_at_step(monkeypatch, 60)
+    res = CliRunner().invoke(build_app(), args)
+    assert res.exit_code == 130, res.output
+    assert "stopped by Ctrl-C at gradient step 60 of 120" in " ".join(res.output.split())
+    monkeypatch.undo()
+    res = CliRunner().invoke(build_app(), args)
+    assert res.exit_code == 0, res.output
+    assert not (out / TRAIN_CHECKPOINT).exists() and (out / "manifest.json").is_file()
