@@ -1,5 +1,6 @@
-"""Prior training stopped part-way (Ctrl-C, SIGTERM, a kill after a periodic checkpoint) continues bit
-for bit: the prior written after a resume equals the one of an uninterrupted pretraining."""
+"""Pretraining stopped part-way (Ctrl-C, SIGTERM, a crash after a periodic checkpoint), in exploration
+or in training, continues bit for bit: the buffer and the prior written after a resume equal those of
+an uninterrupted pretraining."""
 
 from __future__ import annotations
 
@@ -16,11 +17,11 @@ from typer.testing import CliRunner
 from forge.cli import build_app
 from forge.errors import ForgeError, Interrupted
 from forge.prior import PriorConfig, PriorTrainer, pretrain
-from forge.prior.pretrain import METRICS_FILE, TRAIN_CHECKPOINT
-from forge.prior.rnd import explore
+from forge.prior.pretrain import EXPLORE_DIR, EXPLORE_PARTIAL, METRICS_FILE, TRAIN_CHECKPOINT
+from forge.prior.rnd import EXPLORE_STATE, _Exploration, explore
 from forge.stopping import Terminated, stop_on_sigterm
 
-TINY = dict(explore_steps=600, seed_steps=300, train_steps=120, hidden_dim=32, phi_hidden_dim=32, feature_dim=8,
+TINY = dict(explore_steps=600, seed_steps=300, explore_episode_steps=100, train_steps=120, hidden_dim=32, phi_hidden_dim=32, feature_dim=8,
             explore_hidden_dim=32, rnd_hidden=32, rnd_out=16, batch_size=32, explore_batch_size=32, cov_samples=200,
             cov_refresh=25, explore_truncate_stuck=0, threads=1, device="cpu")
 
@@ -98,11 +99,17 @@ def test_a_trainer_restored_from_its_checkpoint_continues_bit_for_bit(buffer, mo
             assert torch.equal(want[k], got[k]), k
 
 
-def test_pretrain_stopped_by_sigterm_resumes_to_the_uninterrupted_prior(tmp_path, monkeypatch, signals_restored):
-    cfg = tiny_config()
-    reference = tmp_path / "straight"
-    pretrain("cheetah", cfg, reference, progress=False)
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The prior of one uninterrupted pretraining, which every resumed one must equal."""
+    out = tmp_path_factory.mktemp("straight")
+    pretrain("cheetah", tiny_config(), out, progress=False)
+    return out
 
+
+def test_pretrain_stopped_by_sigterm_resumes_to_the_uninterrupted_prior(reference, tmp_path, monkeypatch,
+                                                                      signals_restored):
+    cfg = tiny_config()
     out = tmp_path / "stopped"
     stop_on_sigterm()
     signal_at_step(monkeypatch, 80, signal.SIGTERM)
@@ -166,3 +173,77 @@ def test_forge_pretrain_ctrl_c_exits_130_and_names_the_way_on(tmp_path, monkeypa
     res = CliRunner().invoke(build_app(), args)
     assert res.exit_code == 0, res.output
     assert not (out / TRAIN_CHECKPOINT).exists() and (out / "manifest.json").is_file()
+
+
+# ---------------------------------------------------------------- exploration
+
+
+def during_episode(monkeypatch, episode: int, action) -> None:
+    """``action()`` happens as episode ``episode`` (0-based) starts: a signal, noted until it ends, or a crash."""
+    real_episode = _Exploration._episode
+
+    def episode_with(self, env, bar):
+        if self.episode == episode:
+            action()
+        return real_episode(self, env, bar)
+
+    monkeypatch.setattr(_Exploration, "_episode", episode_with)
+
+
+def same_buffers(a, b) -> None:
+    assert len(a) == len(b) and a.num_episodes == b.num_episodes
+    for name in ("observations", "actions", "next_observations", "terminated", "truncated"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    for k in a.fields:
+        assert np.array_equal(a.fields[k], b.fields[k], equal_nan=True), k
+
+
+def test_exploration_stopped_after_an_episode_continues_to_the_same_buffer(buffer, tmp_path, monkeypatch,
+                                                                           signals_restored):
+    directory = tmp_path / "partial"
+    during_episode(monkeypatch, 4, lambda: os.kill(os.getpid(), signal.SIGINT))  # the agent acts from step 300 on
+    with pytest.raises(KeyboardInterrupt):
+        explore("cheetah", tiny_config(), progress=False, device="cpu", checkpoint_dir=directory)
+    monkeypatch.undo()
+    assert (directory / EXPLORE_STATE).is_file() and sorted(p.name for p in directory.glob("chunk-*")) == ["chunk-00000"]
+    resumed, summary = explore("cheetah", tiny_config(), progress=False, device="cpu", checkpoint_dir=directory)
+    same_buffers(resumed, buffer)  # the module's buffer: one uninterrupted exploration
+    assert summary["env_steps"] == 600 and summary["episodes"] == 6
+    assert summary["agent_updates"] == buffer.meta["explore"]["agent_updates"]
+
+
+def test_a_crash_loses_only_the_episodes_after_the_last_periodic_checkpoint(buffer, tmp_path, monkeypatch):
+    directory = tmp_path / "partial"
+
+    def crash():
+        raise RuntimeError("the machine went away")
+
+    during_episode(monkeypatch, 5, crash)
+    with pytest.raises(RuntimeError):
+        explore("cheetah", tiny_config(), progress=False, device="cpu", checkpoint_dir=directory, checkpoint_every=250)
+    monkeypatch.undo()
+    saved = torch.load(directory / EXPLORE_STATE, weights_only=True)
+    assert (saved["step"], saved["chunks"]) == (500, 2)  # saved at the episode ends past 250 and 500
+    resumed, _ = explore("cheetah", tiny_config(), progress=False, device="cpu", checkpoint_dir=directory)
+    same_buffers(resumed, buffer)
+    with pytest.raises(ForgeError, match=r"other settings \(explore_noise_std\)"):
+        explore("cheetah", tiny_config(explore_noise_std=0.3), progress=False, device="cpu", checkpoint_dir=directory)
+    (directory / "chunk-00001" / "unit_actions.npy").write_bytes(b"damaged")
+    with pytest.raises(ForgeError, match="cannot read the exploration checkpoint.*delete the directory"):
+        explore("cheetah", tiny_config(), progress=False, device="cpu", checkpoint_dir=directory)
+
+
+def test_pretrain_stopped_in_exploration_resumes_to_the_uninterrupted_prior(reference, tmp_path, monkeypatch,
+                                                                           signals_restored):
+    cfg = tiny_config()
+    out = tmp_path / "stopped"
+    stop_on_sigterm()
+    during_episode(monkeypatch, 3, lambda: os.kill(os.getpid(), signal.SIGTERM))
+    with pytest.raises(Interrupted, match="stopped by SIGTERM during exploration") as caught:
+        pretrain("cheetah", cfg, out, progress=False)
+    assert "run the same forge pretrain command to continue" in str(caught.value)
+    assert (out / EXPLORE_DIR / EXPLORE_PARTIAL / EXPLORE_STATE).is_file()
+    monkeypatch.undo()
+    pretrain("cheetah", cfg, out, progress=False)
+    assert (out / "networks.safetensors").read_bytes() == (reference / "networks.safetensors").read_bytes()
+    assert not (out / EXPLORE_DIR / EXPLORE_PARTIAL).exists()  # gone once explore/ is complete

@@ -32,7 +32,7 @@ def register(app: typer.Typer) -> None:
         device: Optional[str] = typer.Option(None, "--device", help="auto, cpu or cuda[:N]."),
         overrides: Optional[List[str]] = typer.Option(None, "--set", help="Override any PriorConfig field: key=value (repeatable)."),
         checkpoint_every: int = typer.Option(
-            10_000, "--checkpoint-every", help="Save the training every N gradient steps (0: only on Ctrl-C/SIGTERM); a rerun continues from it."
+            10_000, "--checkpoint-every", help="Save exploration every N env steps and training every N gradient steps (0: only on Ctrl-C/SIGTERM); a rerun continues."
         ),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     ) -> None:

@@ -5,8 +5,9 @@ turned into a buffer) and finally the artifact itself (``manifest.json`` last). 
 directory is complete (its ``buffer.json`` exists) is skipped on the next call, so a run killed
 during training continues from the finished buffers instead of exploring again. Training itself
 saves ``train_checkpoint.pt`` every ``checkpoint_every`` gradient steps and when Ctrl-C or SIGTERM
-stops it (at a step boundary), and continues from there bit for bit; the checkpoint is deleted once
-the prior is written.
+stops it (at a step boundary), and exploration saves ``explore/partial/`` every ``checkpoint_every``
+env steps (at the next episode end) and on those signals; both continue from there bit for bit, and
+each checkpoint is deleted once its phase's output is written.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import io
 import json
 import logging
 import os
+import shutil
 import time
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -36,6 +38,8 @@ from forge.stopping import stopped_by, stops_between_steps
 log = logging.getLogger(__name__)
 
 EXPLORE_DIR = "explore"
+EXPLORE_PARTIAL = "partial"
+"""Inside ``explore/``: the exploration saved part-way (episode chunks and the learners' state)."""
 EXPERT_DIR = "expert"
 RUN_FILE = "pretrain.json"
 METRICS_FILE = "train_metrics.jsonl"
@@ -274,9 +278,10 @@ def pretrain(
     ``upstream_env_steps`` (e.g. the FORGE run whose policies supplied the demonstrations) is added
     to the manifest's ``pretraining_env_steps``, the count every run's cost table starts from.
 
-    Training saves a checkpoint every ``checkpoint_every`` gradient steps (0: only when stopped) and
-    on Ctrl-C or SIGTERM, which end the call with :class:`~forge.errors.Interrupted`; calling again
-    with the same arguments continues. Exploration stopped part-way starts again from its first step.
+    Exploration saves a checkpoint every ``checkpoint_every`` env steps and training every
+    ``checkpoint_every`` gradient steps (0: only when stopped), and both on Ctrl-C or SIGTERM, which
+    end the call with :class:`~forge.errors.Interrupted`; calling again with the same arguments
+    continues where it stopped, to the same prior.
     """
     from forge.tasks import embodiment_tasks, get_embodiment
 
@@ -318,13 +323,16 @@ def pretrain(
             if explore_from:
                 rnd_buf = exploration_of(explore_from, embodiment)
             else:
+                partial = phase / EXPLORE_PARTIAL
                 try:
-                    rnd_buf, _ = explore(embodiment, config, progress=progress, device=device)
+                    rnd_buf, _ = explore(embodiment, config, progress=progress, device=device,
+                                         checkpoint_dir=partial, checkpoint_every=checkpoint_every)
                 except KeyboardInterrupt as stop:
                     raise Interrupted(
-                        f"stopped by {stopped_by(stop)} during exploration, which is not saved part-way; run the "
-                        f"same forge pretrain command to explore again in {out}") from None
+                        f"stopped by {stopped_by(stop)} during exploration; the episodes so far are kept in {partial}: "
+                        "run the same forge pretrain command to continue") from None
             rnd_buf.save(phase)
+            shutil.rmtree(phase / EXPLORE_PARTIAL, ignore_errors=True)  # the buffer is complete (buffer.json last)
         summary["explore"] = rnd_buf.meta.get("explore", {})
         parts.append(rnd_buf)
 
