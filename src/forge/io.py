@@ -81,6 +81,18 @@ def atomic_save_npy(path: str | Path, array: np.ndarray) -> Path:
     return atomic_write_bytes(path, buf.getvalue())
 
 
+def atomic_torch_save(path: str | Path, obj: Any) -> Path:
+    """``torch.save`` of state dicts, tensors and plain values (a training checkpoint), atomically;
+    read it back with ``torch.load(path, weights_only=True)``."""
+    import io
+
+    import torch
+
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
 def tensors_to_bytes(tensors: Mapping[str, Any], metadata: Mapping[str, str] | None = None) -> bytes:
     """Serialise torch tensors or NumPy arrays with safetensors (no pickle)."""
     import torch

@@ -17,6 +17,12 @@ from forge.errors import ConfigError
 BUFFER_VARIANTS = ("rnd", "expert", "rnd+expert")
 
 
+def changed_settings(saved: Mapping[str, Any], current: Mapping[str, Any]) -> list[str]:
+    """Names whose values differ between two settings dicts (a key missing on one side counts), sorted:
+    what a checkpoint refuses to continue under."""
+    return sorted(k for k in saved.keys() | current.keys() if saved.get(k) != current.get(k))
+
+
 @dataclass(frozen=True)
 class PriorConfig:
     """Hyperparameters of exploration (RND + TD3), HILP features and the successor-feature agent."""

@@ -12,7 +12,6 @@ each checkpoint is deleted once its phase's output is written.
 
 from __future__ import annotations
 
-import io
 import json
 import logging
 import os
@@ -25,10 +24,10 @@ import numpy as np
 import torch
 
 from forge.errors import ForgeError, Interrupted
-from forge.io import atomic_write_bytes, atomic_write_json, atomic_write_text, read_json
+from forge.io import atomic_torch_save, atomic_write_json, atomic_write_text, read_json
 from forge.prior.artifact import MANIFEST, SkillPrior
 from forge.prior.buffer import EpisodeBuffer, TorchTransitions
-from forge.prior.config import BUFFER_VARIANTS, PriorConfig
+from forge.prior.config import BUFFER_VARIANTS, PriorConfig, changed_settings
 from forge.prior.hilp import HILP
 from forge.prior.rnd import _Bar, explore
 from forge.prior.sf import SFAgent
@@ -223,12 +222,6 @@ def _check_run(out: Path, record: dict[str, Any]) -> None:
     atomic_write_json(path, record)
 
 
-def _checkpoint_bytes(trainer: PriorTrainer, config: PriorConfig, metric_rows: list[str]) -> bytes:
-    blob = io.BytesIO()
-    torch.save({"trainer": trainer.state_dict(), "config": config.to_dict(), "metric_rows": list(metric_rows)}, blob)
-    return blob.getvalue()
-
-
 def _resume_training(trainer: PriorTrainer, path: Path, config: PriorConfig) -> list[str]:
     """Restore ``trainer`` from the checkpoint at ``path`` (if any); return the metric rows logged so far."""
     if not path.is_file():
@@ -242,7 +235,7 @@ def _resume_training(trainer: PriorTrainer, path: Path, config: PriorConfig) -> 
                          "(the buffers are kept)") from None
     ours = {k: v for k, v in config.to_dict().items() if k not in RESUMABLE_CHANGES}
     theirs = {k: v for k, v in saved["config"].items() if k not in RESUMABLE_CHANGES}
-    diff = sorted(k for k in ours.keys() | theirs.keys() if ours.get(k) != theirs.get(k))
+    diff = changed_settings(theirs, ours)
     if diff:
         raise ForgeError(f"{path} holds a training made with other settings ({', '.join(diff)}); pass the same settings "
                          "to continue it, or delete the file to train from the first gradient step")
@@ -357,7 +350,8 @@ def pretrain(
         rows.append(json.dumps(row))
 
     def save_checkpoint() -> None:
-        atomic_write_bytes(checkpoint_path, _checkpoint_bytes(trainer, config, rows))
+        atomic_torch_save(checkpoint_path, {"trainer": trainer.state_dict(), "config": config.to_dict(),
+                                            "metric_rows": list(rows)})
 
     try:
         summary["train"] = trainer.train(config.train_steps, progress=progress, on_log=on_log,

@@ -10,7 +10,6 @@ recomputed from the current predictor at update time (it is non-stationary by de
 from __future__ import annotations
 
 import copy
-import io
 import json
 import shutil
 import time
@@ -22,11 +21,12 @@ import torch
 from torch import nn
 
 from forge.errors import ForgeError
-from forge.io import atomic_save_npy, atomic_write_bytes
+from forge.io import atomic_save_npy, atomic_torch_save
 from forge.prior.buffer import EpisodeBuffer
-from forge.prior.config import PriorConfig
+from forge.prior.config import PriorConfig, changed_settings
 from forge.prior.networks import Critic, PlainActor, make_adam, polyak
 from forge.prior.recording import FieldReader, stack_rows, unit_action_scale
+from forge.stopping import stops_between_steps
 
 
 class RunningMeanStd(nn.Module):
@@ -206,8 +206,6 @@ class _Exploration:
 
     def run(self, progress: bool, on_episode: Callable[[int, int], None] | None, directory: Path | None,
             checkpoint_every: int) -> None:
-        from forge.stopping import stops_between_steps
-
         bar = _Bar(self.total, "explore", progress)
         envs = ExploreEnvs(self.emb.make_explore_env)
         t0, saved_at = time.perf_counter(), self.step
@@ -331,9 +329,7 @@ class _Exploration:
             "agent": self.agent.state_dict(), "agent_updates": self.agent.updates,
             "actor_opt": self.agent.actor_opt.state_dict(), "critic_opt": self.agent.critic_opt.state_dict(),
         }
-        blob = io.BytesIO()
-        torch.save(state, blob)
-        atomic_write_bytes(directory / EXPLORE_STATE, blob.getvalue())
+        atomic_torch_save(directory / EXPLORE_STATE, state)
 
     def restore(self, directory: Path) -> None:
         """Continue from ``directory`` if it holds a saved exploration (else start from step 0)."""
@@ -357,7 +353,7 @@ class _Exploration:
                              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); delete the "
                              "directory to explore from the first step") from None
         theirs, ours = saved["config"], self.settings()
-        diff = sorted(k for k in theirs.keys() | ours.keys() if theirs.get(k) != ours.get(k))
+        diff = changed_settings(theirs, ours)
         if diff:
             raise ForgeError(f"{directory} holds an exploration made with other settings ({', '.join(diff)}); pass the "
                              "same settings to continue it, or delete the directory to explore from the first step")
