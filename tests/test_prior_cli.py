@@ -71,6 +71,10 @@ def test_changed_exploration_settings_are_refused(cheetah_prior):
     try:
         res = invoke("pretrain", "--embodiment", "cheetah", "--explore-steps", "3000", "--out", str(cheetah_prior), *SMALL)
         assert res.exit_code == 2 and "different settings (explore_steps)" in res.output
+        # the TD3 explorer's target smoothing is an exploration setting too, though it has no explore_ prefix
+        res = invoke("pretrain", "--embodiment", "cheetah", "--explore-steps", "2000", "--out", str(cheetah_prior),
+                     "--set", "noise_std=0.1", *SMALL)
+        assert res.exit_code == 2 and "different settings (noise_std)" in res.output
     finally:
         (cheetah_prior / "manifest.bak").rename(cheetah_prior / "manifest.json")
 

@@ -23,6 +23,17 @@ def changed_settings(saved: Mapping[str, Any], current: Mapping[str, Any]) -> li
     return sorted(k for k in saved.keys() | current.keys() if saved.get(k) != current.get(k))
 
 
+EXPLORER_KEYS = ("seed", "seed_steps", "obs_clip", "noise_std", "noise_clip", "actor_update_every")
+"""Besides the ``explore_*`` and ``rnd_*`` settings, those the exploration reads (the TD3 explorer
+shares its target smoothing and actor delay with the successor-feature agent)."""
+
+
+def exploration_settings(settings: Mapping[str, Any]) -> dict[str, Any]:
+    """The entries of a settings dict that shape the exploration buffer: a finished or checkpointed
+    exploration is reused only under the same ones."""
+    return {k: v for k, v in settings.items() if k.startswith(("explore", "rnd")) or k in EXPLORER_KEYS}
+
+
 @dataclass(frozen=True)
 class PriorConfig:
     """Hyperparameters of exploration (RND + TD3), HILP features and the successor-feature agent."""

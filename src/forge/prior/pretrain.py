@@ -27,7 +27,7 @@ from forge.errors import ForgeError, Interrupted
 from forge.io import atomic_torch_save, atomic_write_json, atomic_write_text, read_json
 from forge.prior.artifact import MANIFEST, SkillPrior
 from forge.prior.buffer import EpisodeBuffer, TorchTransitions
-from forge.prior.config import BUFFER_VARIANTS, PriorConfig, changed_settings
+from forge.prior.config import BUFFER_VARIANTS, PriorConfig, changed_settings, exploration_settings
 from forge.prior.hilp import HILP
 from forge.prior.rnd import _Bar, explore
 from forge.prior.sf import SFAgent
@@ -46,9 +46,6 @@ TRAIN_CHECKPOINT = "train_checkpoint.pt"
 CHECKPOINT_EVERY = 10_000
 RESUMABLE_CHANGES = ("device", "threads", "train_steps")
 """Settings a checkpointed training may continue under: where it runs, and how long it goes on."""
-EXPLORE_KEYS = ("seed", "explore_steps", "seed_steps", "explore_hidden_dim", "explore_lr", "explore_batch_size",
-                "explore_update_every", "explore_gamma", "explore_noise_std", "explore_episode_steps",
-                "explore_truncate_stuck", "rnd_hidden", "rnd_out", "rnd_lr", "obs_clip")
 BEFORE_KEYS_EXISTED = {"explore_episode_steps": 0, "explore_truncate_stuck": 0}
 """How exploration ran before these settings were recorded (a pretraining directory written then)."""
 
@@ -214,7 +211,7 @@ def _check_run(out: Path, record: dict[str, Any]) -> None:
         keys = ["embodiment", "buffer_variant", "expert", "expert_episodes", "explore_from"]
         diff = [k for k in keys if old.get(k) != record.get(k)]
         recorded = dict(BEFORE_KEYS_EXISTED, **old.get("config", {}))
-        diff += [k for k in EXPLORE_KEYS if recorded.get(k) != record["config"].get(k)]
+        diff += changed_settings(exploration_settings(recorded), exploration_settings(record["config"]))
         if diff and (out / EXPLORE_DIR).exists() or diff and (out / EXPERT_DIR).exists():
             raise ForgeError(
                 f"{out} holds a pretraining with different settings ({', '.join(diff)}); pass a fresh --out or the same settings"

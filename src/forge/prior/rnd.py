@@ -23,7 +23,7 @@ from torch import nn
 from forge.errors import ForgeError
 from forge.io import atomic_save_npy, atomic_torch_save
 from forge.prior.buffer import EpisodeBuffer
-from forge.prior.config import PriorConfig, changed_settings
+from forge.prior.config import PriorConfig, changed_settings, exploration_settings
 from forge.prior.networks import Critic, PlainActor, make_adam, polyak
 from forge.prior.recording import FieldReader, stack_rows, unit_action_scale
 from forge.stopping import stops_between_steps
@@ -138,8 +138,6 @@ class TD3Explorer(nn.Module):
         return {"critic_loss": float(critic_loss.detach())}
 
 
-EXPLORER_KEYS = ("seed", "seed_steps", "obs_clip", "noise_std", "noise_clip", "actor_update_every")
-"""Besides the ``explore_*`` and ``rnd_*`` settings, those the exploration reads."""
 EXPLORE_STATE = "state.pt"
 """In an exploration checkpoint directory: the learners, generators and counters; written after the
 episode chunks (``chunk-NNNNN/``) it counts, so a chunk it does not count is ignored."""
@@ -306,8 +304,7 @@ class _Exploration:
 
     def settings(self) -> dict[str, Any]:
         """The settings exploration reads (a checkpoint continues only under the same ones)."""
-        return {k: v for k, v in self.cfg.to_dict().items()
-                if k.startswith(("explore", "rnd")) or k in EXPLORER_KEYS}
+        return exploration_settings(self.cfg.to_dict())
 
     def save(self, directory: Path) -> None:
         """Append the episodes finished since the last save as one chunk, then write the state, last."""
