@@ -7,6 +7,7 @@ moment leaves either the old file or the new one, never half of one.
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import tempfile
@@ -74,8 +75,6 @@ def read_json(path: str | Path) -> Any:
 
 def atomic_save_npy(path: str | Path, array: np.ndarray) -> Path:
     """Save one array as ``.npy`` (memory-mappable with ``np.load(path, mmap_mode="r")``), atomically."""
-    import io
-
     buf = io.BytesIO()
     np.save(buf, np.ascontiguousarray(array), allow_pickle=False)
     return atomic_write_bytes(path, buf.getvalue())
@@ -84,8 +83,6 @@ def atomic_save_npy(path: str | Path, array: np.ndarray) -> Path:
 def atomic_torch_save(path: str | Path, obj: Any) -> Path:
     """``torch.save`` of state dicts, tensors and plain values (a training checkpoint), atomically;
     read it back with ``torch.load(path, weights_only=True)``."""
-    import io
-
     import torch
 
     buf = io.BytesIO()

@@ -212,7 +212,7 @@ def _check_run(out: Path, record: dict[str, Any]) -> None:
         diff = [k for k in keys if old.get(k) != record.get(k)]
         recorded = dict(BEFORE_KEYS_EXISTED, **old.get("config", {}))
         diff += changed_settings(exploration_settings(recorded), exploration_settings(record["config"]))
-        if diff and (out / EXPLORE_DIR).exists() or diff and (out / EXPERT_DIR).exists():
+        if diff and ((out / EXPLORE_DIR).exists() or (out / EXPERT_DIR).exists()):
             raise ForgeError(
                 f"{out} holds a pretraining with different settings ({', '.join(diff)}); pass a fresh --out or the same settings"
             )
