@@ -1,15 +1,10 @@
 """An LLM-designed run interrupted mid-generation resumes without asking the LLM anything twice.
 
-A tiny OpenAI-compatible server on loopback answers every chat request with a valid cheetah reward
-whose weight depends on the request, so different prompts get different rewards.
+A tiny OpenAI-compatible server on loopback (tests/fake_llm.py) answers every chat request with a
+valid cheetah reward whose weight depends on the request, so different prompts get different rewards.
 """
 
 from __future__ import annotations
-
-import hashlib
-import json
-import threading
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 
@@ -21,62 +16,13 @@ from forge.evolution.loop import RunInterrupted, run_evolution  # noqa: E402
 from forge.evolution.store import RunStore  # noqa: E402
 from forge.execution.synthetic import TRAINER  # noqa: E402
 
+from fake_llm import FakeChatServer  # noqa: E402
 from test_evolution_loop import InProcessExecutor  # noqa: E402
-
-CODE = '''import numpy as np
-
-
-def compute_reward(observation, action):
-    speed_weight = {w}
-    speed = speed_weight * observation[..., 8]
-    effort = np.sum(np.square(action), axis=-1)
-    return speed - 0.05 * effort, {{"speed": speed, "effort": effort}}
-'''
-
-
-class Server:
-    def __init__(self) -> None:
-        self.chats = 0
-        outer = self
-
-        class Handler(BaseHTTPRequestHandler):
-            def log_message(self, *a):  # quiet
-                pass
-
-            def _send(self, body: dict) -> None:
-                data = json.dumps(body).encode()
-                self.send_response(200)
-                self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(data)))
-                self.end_headers()
-                self.wfile.write(data)
-
-            def do_GET(self):
-                self._send({"object": "list", "data": [{"id": "fake", "object": "model", "owned_by": "t"}]})
-
-            def do_POST(self):
-                req = self.rfile.read(int(self.headers["Content-Length"]))
-                outer.chats += 1
-                w = 0.5 + int(hashlib.sha256(req).hexdigest()[:6], 16) / 16**6
-                text = f"Reward forward speed.\n\n```python\n{CODE.format(w=round(w, 4))}```"
-                self._send({
-                    "id": "x", "object": "chat.completion", "created": 0, "model": "fake",
-                    "choices": [{"index": 0, "finish_reason": "stop",
-                                 "message": {"role": "assistant", "content": text}}],
-                    "usage": {"prompt_tokens": 100, "completion_tokens": 50, "total_tokens": 150},
-                })
-
-        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
-        threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
-
-    def close(self) -> None:
-        self.httpd.shutdown()
 
 
 @pytest.fixture
 def server():
-    s = Server()
+    s = FakeChatServer()
     yield s
     s.close()
 

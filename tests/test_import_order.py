@@ -1,6 +1,7 @@
 """The packages import one way only (docs/architecture.md): no module imports a package listed after
-its own, and no chain of imports leads from a module back to itself. Each package's ``commands``
-module is the command-line layer and may import from anywhere."""
+its own, no chain of imports leads from a module or a package back to itself, and no module grows
+past 500 lines. The command line, ``forge.cli``, is the top layer: it may import anything and nothing
+imports it."""
 
 from __future__ import annotations
 
@@ -12,9 +13,10 @@ import forge
 
 ROOT = Path(forge.__file__).parent
 # the order of docs/architecture.md; equal ranks may not import each other
-RANK = {"errors": 0, "io": 0, "stopping": 0, "console": 1, "tasks": 2, "rewards": 3, "designers": 4, "prior": 4, "adapt": 5,
+RANK = {"errors": 0, "io": 0, "stopping": 0, "tasks": 2, "rewards": 3, "designers": 4, "prior": 4, "adapt": 5,
         "execution": 6, "evolution": 7, "experiment": 8, "studies": 9, "report": 10, "bootstrap": 11,
         "quickstart": 12, "cli": 13}
+MAX_LINES = 500
 
 
 def module_imports() -> dict[str, set[str]]:
@@ -50,7 +52,7 @@ def test_every_package_has_a_rank():
 def test_no_module_imports_a_later_package():
     upward = []
     for module, targets in module_imports().items():
-        if module.endswith(".commands") or package(module) == "forge":
+        if package(module) == "forge":
             continue
         for target in targets:
             a, b = package(module), package(target)
@@ -82,3 +84,31 @@ def test_no_import_cycles_between_modules():
         if m not in state:
             visit(m)
     assert not cycles, "import cycles:\n" + "\n".join(" -> ".join(c) for c in cycles)
+
+
+
+def test_no_import_cycles_between_packages():
+    """A package that imports another which (through any of its modules) imports it back is one
+    tangle, even when no single chain of modules loops."""
+    graph: dict[str, set[str]] = defaultdict(set)
+    for module, targets in module_imports().items():
+        a = package(module)
+        graph[a].update(b for b in map(package, targets) if b not in (a, "forge"))
+    cycles = []
+    for start in sorted(graph):
+        seen, todo = set(), list(graph[start])
+        while todo:
+            p = todo.pop()
+            if p == start:
+                cycles.append(start)
+                break
+            if p not in seen:
+                seen.add(p)
+                todo.extend(graph.get(p, ()))
+    assert not cycles, f"packages on an import cycle: {cycles}"
+
+
+def test_no_module_is_over_the_line_limit():
+    long = {str(f.relative_to(ROOT)): n for f in ROOT.rglob("*.py") if "data" not in f.relative_to(ROOT).parts
+            and (n := len(f.read_text(encoding="utf-8").splitlines())) > MAX_LINES}
+    assert not long, f"modules over {MAX_LINES} lines (split them by job): {long}"

@@ -81,10 +81,22 @@ def ensure_prior(settings: QuickstartSettings, console: Console) -> Path:
     return cached
 
 
+def quickstart_config(settings: QuickstartSettings, prior: str | Path) -> Any:
+    """The quickstart's RunConfig, made as ``forge evolve`` makes one from the same options (the
+    designer, the LLM's requests in flight and the executor decided in one place)."""
+    from forge.evolution import build_run_config
+
+    s = settings
+    return build_run_config(
+        task=s.task, prior=prior, method="forge-island", generations=s.generations, population=s.population,
+        islands=s.islands, capacity=s.capacity, budget=s.budget, seed=s.seed, executor=s.executor,
+        overrides=[f"adapt.eval_episodes={s.eval_episodes}"],
+    )
+
+
 def run_quickstart(out: str | Path | None = None, settings: QuickstartSettings | None = None, console: Console | None = None) -> dict[str, Any]:
     """Run the quickstart end to end and return a summary (also printed)."""
-    from forge.evolution import EvolutionConfig, ExecutorConfig, RunConfig, run_evolution
-    from forge.designers.factory import default_designer
+    from forge.evolution import run_evolution
     from forge.evolution.store import RunStore
     from forge.evolution.view import RichObserver
     from forge.report.html import build_report
@@ -94,22 +106,7 @@ def run_quickstart(out: str | Path | None = None, settings: QuickstartSettings |
     start = time.perf_counter()
     prior = ensure_prior(settings, console)
     run_dir = Path(out) if out else Path("runs") / f"quickstart-{time.strftime('%Y%m%d-%H%M%S')}"
-    config = RunConfig(
-        task=settings.task,
-        prior=str(prior),
-        designer=default_designer(),
-        adapt={"eval_episodes": settings.eval_episodes},
-        executor=ExecutorConfig(kind=settings.executor),
-        evolution=EvolutionConfig(
-            generations=settings.generations,
-            population=settings.population,
-            islands=settings.islands,
-            capacity=settings.capacity,
-            budget=settings.budget,
-            seed=settings.seed,
-            method="forge-island",
-        ),
-    )
+    config = quickstart_config(settings, prior)
     store = RunStore(run_dir)
     observer = RichObserver(console, generations=settings.generations)
     try:

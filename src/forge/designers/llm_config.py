@@ -16,9 +16,10 @@ from forge.errors import ConfigError, ForgeError
 ENV_BASE_URL = "FORGE_LLM_BASE_URL"
 ENV_MODEL = "FORGE_LLM_MODEL"
 ENV_API_KEY = "FORGE_LLM_API_KEY"
+ENV_MAX_IN_FLIGHT = "FORGE_LLM_MAX_IN_FLIGHT"
 ENV_NUMBERS = {
     "FORGE_LLM_TEMPERATURE": ("temperature", float),
-    "FORGE_LLM_MAX_IN_FLIGHT": ("max_in_flight", int),
+    ENV_MAX_IN_FLIGHT: ("max_in_flight", int),
     "FORGE_LLM_MAX_RETRIES": ("max_retries", int),
     "FORGE_LLM_TIMEOUT_S": ("timeout_s", float),
     "FORGE_LLM_MAX_TOKENS": ("max_tokens", int),

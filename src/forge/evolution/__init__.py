@@ -2,11 +2,16 @@
 
 Public surface::
 
-    from forge.evolution import EvolutionConfig, RunConfig, run_evolution, resume_run
-    outcome = run_evolution(RunConfig(task="cheetah-run", prior="priors/cheetah"), "runs/demo")
+    from forge.evolution import build_run_config, run_evolution, resume_run
+    config = build_run_config(task="cheetah-run", prior="priors/cheetah", generations=3)
+    outcome = run_evolution(config, "runs/demo")
+
+``build_run_config`` decides what ``forge evolve`` decides from the same settings (the default
+designer, a Ray address meaning the Ray executor); a ``RunConfig`` made directly takes its field
+defaults as they are.
 """
 
-from forge.evolution.config import EvolutionConfig, ExecutorConfig, RunConfig, resolve_config
+from forge.evolution.config import EvolutionConfig, ExecutorConfig, RunConfig, build_run_config, resolve_config
 from forge.evolution.database import Database, Member
 from forge.evolution.loop import Evolution, LoopObserver, RunInterrupted, RunOutcome, run_evolution
 from forge.evolution.planning import ChildPlan, plan_generation, select
@@ -28,6 +33,7 @@ __all__ = [
     "RunInterrupted",
     "RunOutcome",
     "RunStore",
+    "build_run_config",
     "get_method",
     "load_run_config",
     "plan_generation",

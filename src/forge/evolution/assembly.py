@@ -22,7 +22,8 @@ from forge.io import read_json
 
 
 def build_designer(config: RunConfig, store: RunStore) -> RewardDesigner:
-    """The configured designer; the LLM one caches its responses in ``RUN/llm_cache``."""
+    """The configured designer; the LLM one caches its responses in ``RUN/llm_cache`` and, unless the run
+    or the environment caps it, works on all of a generation's initial rewards at once."""
     no_fitness = not config.method.show_fitness
     if config.designer == "synthetic":
         from forge.execution.synthetic import SyntheticDesigner
@@ -30,7 +31,9 @@ def build_designer(config: RunConfig, store: RunStore) -> RewardDesigner:
         return SyntheticDesigner(no_fitness=no_fitness)  # type: ignore[return-value]
     from forge.designers import make_designer
 
-    llm = config.llm_config(cache_dir=str(store.llm_cache_dir)) if config.designer == "llm" else None
+    llm = None
+    if config.designer == "llm":
+        llm = config.llm_config(cache_dir=str(store.llm_cache_dir), max_in_flight=config.proposals_in_flight())
     return make_designer(config.designer, llm=llm, files=list(config.reward_files), no_fitness=no_fitness)
 
 

@@ -8,9 +8,10 @@ Precedence, lowest first: dataclass defaults < ``--config FILE.yaml`` < explicit
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import yaml
 
@@ -146,12 +147,14 @@ class RunConfig:
     """The search: generations, population, islands, budget, seed, method."""
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     """Where candidates train: serial or Ray, and with what resources."""
-    propose_workers: int = 1
-    """Designer calls in flight at once within a generation."""
+    propose_workers: int | None = None
+    """Designer calls in flight at once within a generation; None: see :meth:`proposals_in_flight`."""
 
     def __post_init__(self) -> None:
         if self.designer not in ("llm", "mutate", "scripted", "synthetic"):
             raise ConfigError(f"unknown designer {self.designer!r}; choose llm, mutate or scripted")
+        if self.propose_workers is not None and (not isinstance(self.propose_workers, int) or self.propose_workers < 1):
+            raise ConfigError(f"propose_workers must be a whole number of at least 1, got {self.propose_workers!r}")
         if self.designer == "scripted" and not self.reward_files:
             raise ConfigError("the scripted designer needs reward files; pass --reward-file FILE (repeatable)")
         if get_method(self.evolution.method).uses_prior and not self.prior and self.trainer == DEFAULT_TRAINER:
@@ -190,6 +193,25 @@ class RunConfig:
         if unknown:
             raise ConfigError(f"unknown llm setting(s) {unknown}; known: {sorted(known)}")
         object.__setattr__(self, "llm", LLMConfig(**settings))
+
+    def proposals_in_flight(self) -> int:
+        """Designer calls a generation keeps in flight: ``propose_workers`` when set, else, for the LLM
+        designer, one per child (capped by ``llm.max_in_flight`` or ``FORGE_LLM_MAX_IN_FLIGHT`` when
+        either is set) so a generation waits for one reply's latency, not K; 1 for the offline designers,
+        whose proposals cost microseconds. Read when the run (or its resume) starts, like the rest of
+        ``llm``, so the cap is the running machine's."""
+        if self.propose_workers is not None:
+            return max(1, int(self.propose_workers))
+        if self.designer != "llm":
+            return 1
+        from forge.designers.llm_config import ENV_MAX_IN_FLIGHT
+
+        cap = self.llm.max_in_flight or os.environ.get(ENV_MAX_IN_FLIGHT) or self.evolution.population
+        try:
+            cap = int(cap)
+        except ValueError:
+            raise ConfigError(f"{ENV_MAX_IN_FLIGHT} must be a whole number, got {cap!r}") from None
+        return max(1, min(cap, self.evolution.population))
 
     def llm_config(self, **defaults: Any) -> LLMConfig:
         """The resolved ``LLMConfig`` of this run: its own settings, then ``defaults`` (e.g. the run's
@@ -330,6 +352,91 @@ def resolve_config(
     for key, value in parse_overrides(list(overrides)):
         set_key(tree, key, value)
     return RunConfig.from_dict(tree)
+
+
+def build_run_config(
+    *,
+    task: str | None,
+    prior: str | Path | None = None,
+    method: str | None = None,
+    designer: str | None = None,
+    reward_files: Sequence[str | Path] | None = None,
+    generations: int | None = None,
+    population: int | None = None,
+    islands: int | None = None,
+    capacity: int | None = None,
+    budget: int | None = None,
+    seed: int | None = None,
+    executor: str | None = None,
+    ray_address: str | None = None,
+    gpus_per_candidate: float | None = None,
+    overrides: Sequence[str] | None = None,
+    config_file: str | Path | None = None,
+    task_files: Sequence[str | Path] | None = None,
+    base: Mapping[str, Any] | None = None,
+) -> RunConfig:
+    """The one way a run's configuration is made from user-facing settings (None = not given): what
+    ``forge evolve``, ``forge quickstart``, ``forge experiment`` and Python callers all go through, so
+    the same settings give the same run whichever door they come in by.
+
+    Precedence, lowest first: defaults < ``config_file`` (or an already parsed ``base`` tree) < the
+    named arguments < ``overrides`` (``--set key=value`` items). Besides merging it decides:
+
+    * the designer when none is named anywhere: ``scripted`` when reward files are given, else the
+      LLM when ``FORGE_LLM_BASE_URL`` is set, else the offline ``mutate`` designer;
+    * a Ray address alone means the Ray executor;
+    * paths (prior, reward files, task files) are made absolute, so a stored run resumes from any
+      working directory;
+
+    and refuses options that contradict each other instead of silently dropping one: reward files
+    with a designer other than ``scripted``, or a Ray address with ``executor=serial``.
+    """
+    tree = load_config_file(config_file) if config_file else _deep_copy(dict(base or {}))
+    cli: dict[str, Any] = {
+        "task": task,
+        "prior": str(Path(prior).resolve()) if prior else None,
+        "evolution.method": method,
+        "designer": designer,
+        "reward_files": [str(Path(p).resolve()) for p in reward_files] if reward_files else None,
+        "evolution.generations": generations,
+        "evolution.population": population,
+        "evolution.islands": islands,
+        "evolution.capacity": capacity,
+        "evolution.budget": budget,
+        "evolution.seed": seed,
+        "executor.kind": executor,
+        "executor.ray_address": ray_address,
+        "executor.gpus_per_candidate": gpus_per_candidate,
+        "task_files": [str(Path(f).resolve()) for f in task_files] if task_files else None,
+    }
+    for key, value in cli.items():
+        if value is not None:
+            set_key(tree, key, value)
+    for key, value in parse_overrides(list(overrides or ())):
+        set_key(tree, key, value)
+    if "designer" not in tree:
+        from forge.designers.factory import default_designer
+
+        tree["designer"] = "scripted" if tree.get("reward_files") else default_designer()
+    exe = tree.get("executor") or {}
+    if exe.get("ray_address") and "kind" not in exe:
+        set_key(tree, "executor.kind", "ray")
+    _refuse_contradictions(tree)
+    return RunConfig.from_dict(tree)
+
+
+def _refuse_contradictions(tree: Mapping[str, Any]) -> None:
+    """Settings that each make sense alone but not together: one sentence naming both."""
+    designer = tree.get("designer")
+    if tree.get("reward_files") and designer != "scripted":
+        raise ConfigError(
+            f"reward files are read only by the scripted designer, and this run uses {designer!r}: drop "
+            "--reward-file, or use --designer scripted to train exactly those rewards")
+    exe = tree.get("executor") or {}
+    if exe.get("ray_address") and exe.get("kind") == "serial":
+        raise ConfigError(
+            f"a Ray address ({exe['ray_address']}) was given with the serial executor: drop --ray-address, "
+            "or use --executor ray to train candidates on that cluster")
 
 
 def _deep_copy(d: Any) -> Any:

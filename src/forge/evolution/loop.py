@@ -27,10 +27,11 @@ import dataclasses
 import logging
 import math
 import time
-from concurrent.futures import ThreadPoolExecutor
+import threading
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -49,7 +50,7 @@ from forge.evolution.assembly import (
 from forge.evolution.config import RunConfig
 from forge.evolution.planning import INITIAL_KEY, ChildPlan, int_seed, n_islands, plan_generation, select
 from forge.evolution.store import RunStore
-from forge.execution.base import Executor
+from forge.execution.base import Executor, JobStream
 from forge.execution.jobs import CandidateJob, task_file_payload
 from forge.rewards.stats import format_component_stats
 from forge.stopping import stopped_by
@@ -214,22 +215,54 @@ class Evolution:
         )
 
     def _generation(self, state: dict[str, Any]) -> dict[str, Any]:
-        """Plan (once), propose, train and select one generation; returns its summary."""
+        """Plan (once), propose, train and select one generation; returns its summary.
+
+        Proposing and training overlap: the designer works in a thread and each child's job joins the
+        executor's stream the moment its reward is stored, so a candidate trains while the others'
+        rewards are still being written (an LLM's reply takes seconds to minutes).
+        """
         g = int(state["generation"])
         db = dbf.Database.from_dict(state["database"])
         plans = self._plans(state, db, g)
         t_gen = time.monotonic()
         todo = [p for p in plans if not self.store.has_result(p.id)]
         self.observer.generation_start(g, len(plans), len(todo))
-        self._propose([p for p in todo if not self.store.has_proposal(p.id)], db, plans)
-        jobs = self._jobs(state, todo)
-        if jobs:
-            self.executor.run(jobs, lambda job, result: self._record(state, job.id, result), self.observer.candidate_event)
+        if todo:
+            self._train(state, todo, db, plans)
         results = {p.id: self.store.read_result(p.id) for p in plans}
         new_db, rows, migration = select(db, plans, results, self.evo, self.method)
         summary = self._summary(g, rows, new_db, migration, time.monotonic() - t_gen)
         state.update(generation=g + 1, database=new_db.to_dict(), plans=None, finished=[])
         return summary
+
+    def _train(self, state: dict[str, Any], todo: Sequence[ChildPlan], db: dbf.Database,
+               plans: Sequence[ChildPlan]) -> None:
+        """Propose the children that lack a reward (in a thread) while the executor trains each child
+        whose reward is stored; children the designer gave nothing usable are recorded as failed."""
+        inits = self._parent_checkpoints(todo)
+        stream = JobStream()
+        unusable: list[tuple[str, str]] = []
+
+        def stored(plan: ChildPlan) -> None:
+            job = self._job(plan, inits)
+            if isinstance(job, str):
+                unusable.append((plan.id, job))
+            else:
+                stream.put(job)
+
+        for plan in todo:
+            if self.store.has_proposal(plan.id):
+                stored(plan)
+        missing = [p for p in todo if not self.store.has_proposal(p.id)]
+        self._task_file_payload()  # read once here, not raced for by the proposer thread
+        proposer = _Proposer(lambda stop: self._propose(missing, db, plans, stored, stop), stream)
+        try:
+            self.executor.run(stream, lambda job, result: self._record(state, job.id, result), self.observer.candidate_event)
+        finally:
+            proposer.stop()
+        for ident, error in unusable:
+            self._record(state, ident, CandidateResult.failure(f"the designer gave no usable reward: {error}"))
+        proposer.raise_error()
 
     def _plans(self, state: dict[str, Any], db: dbf.Database, g: int) -> list[ChildPlan]:
         """This generation's plans: drawn and saved on first entry, read back on a resume."""
@@ -239,25 +272,22 @@ class Evolution:
             self._save_state(state)
         return [ChildPlan.from_dict(p) for p in state["plans"]]
 
-    def _jobs(self, state: dict[str, Any], todo: Sequence[ChildPlan]) -> list[CandidateJob]:
-        """One training job per child with a usable reward; a child without one is recorded as failed."""
-        jobs: list[CandidateJob] = []
-        inits: dict[str, bytes | None] = {}  # many children share a parent: read each checkpoint once
-        for plan in todo:
-            prop = self.store.read_proposal(plan.id)
-            if prop.get("error") or not prop["source"].strip():
-                self._record(state, plan.id, CandidateResult.failure(f"the designer gave no usable reward: {prop.get('error') or 'empty source'}"))
-                continue
-            if plan.init_from and plan.init_from not in inits:
-                inits[plan.init_from] = self.store.checkpoint_bytes(plan.init_from)
-            jobs.append(CandidateJob(
-                id=plan.id, task=self.config.task, reward_source=prop["source"], budget=self.evo.budget,
-                learner=self.method.learner, seed=plan.train_seed, adapt_config=self.config.trainer_settings(),
-                init=inits[plan.init_from] if plan.init_from else None,
-                uses_prior=self.method.uses_prior, task_options=dict(self.config.task_options),
-                task_files=self._task_file_payload(),
-            ))
-        return jobs
+    def _parent_checkpoints(self, todo: Sequence[ChildPlan]) -> dict[str, bytes | None]:
+        """The parents' checkpoints, each read once (many children share a parent)."""
+        return {pid: self.store.checkpoint_bytes(pid) for pid in sorted({p.init_from for p in todo if p.init_from})}
+
+    def _job(self, plan: ChildPlan, inits: Mapping[str, bytes | None]) -> CandidateJob | str:
+        """The child's training job, or why its stored proposal cannot be trained."""
+        prop = self.store.read_proposal(plan.id)
+        if prop.get("error") or not prop["source"].strip():
+            return str(prop.get("error") or "empty source")
+        return CandidateJob(
+            id=plan.id, task=self.config.task, reward_source=prop["source"], budget=self.evo.budget,
+            learner=self.method.learner, seed=plan.train_seed, adapt_config=self.config.trainer_settings(),
+            init=inits[plan.init_from] if plan.init_from else None,
+            uses_prior=self.method.uses_prior, task_options=dict(self.config.task_options),
+            task_files=self._task_file_payload(),
+        )
 
     def _task_file_payload(self) -> tuple[tuple[str, str], ...]:
         if self._task_files is None:
@@ -304,25 +334,35 @@ class Evolution:
             component_stats=format_component_stats(stats) if stats else "",
         )
 
-    def _propose(self, plans: Sequence[ChildPlan], db: dbf.Database, generation_plans: Sequence[ChildPlan]) -> None:
-        """Ask the designer for every plan lacking a stored answer and store each answer immediately.
+    def _propose(self, plans: Sequence[ChildPlan], db: dbf.Database, generation_plans: Sequence[ChildPlan],
+                 stored: Callable[[ChildPlan], None] = lambda plan: None,
+                 stop: threading.Event | None = None) -> None:
+        """Ask the designer for every plan lacking a stored answer, store each answer the moment it
+        comes and call ``stored(plan)`` after it (the loop then queues that child's training).
 
         Initial rewards come from one ``initial`` call for all of the generation's initial children,
         even when only some are missing after a kill: the same (n, seed) reproduces the same list (the
-        LLM's from its cache), so each missing child gets exactly the reward it would have had.
+        LLM's from its cache), so each missing child gets exactly the reward it would have had. The
+        other children are asked :meth:`RunConfig.proposals_in_flight` at a time. Once ``stop`` is set
+        no new request is sent; answers already on their way are still stored (a resume reuses them).
         """
         if not plans:
             return
+        stop = stop or threading.Event()
         fitness = {m.id: m.fitness for m in db.members()}
         missing = {p.id for p in plans}
+
+        def keep(plan: ChildPlan, prop: Proposal) -> None:
+            self.store.write_proposal(plan.id, prop, plan.to_dict())
+            stored(plan)
+
         initial = [p for p in generation_plans if p.operator == "initial"]
         if any(p.id in missing for p in initial):
             g = initial[0].generation
             proposals = list(self.designer.initial(self.task, len(initial), seed=int_seed(self.evo.seed, g, INITIAL_KEY)))
             for i, plan in enumerate(initial):
                 if plan.id in missing:
-                    prop = proposals[i] if i < len(proposals) else _missing(plan)
-                    self.store.write_proposal(plan.id, prop, plan.to_dict())
+                    keep(plan, proposals[i] if i < len(proposals) else _missing(plan))
         others = [p for p in plans if p.operator != "initial"]
 
         def ask(plan: ChildPlan) -> Proposal:
@@ -334,15 +374,55 @@ class Evolution:
             got = list(got)
             return got[0] if got else _missing(plan)
 
-        workers = max(1, int(self.config.propose_workers))
+        workers = self.config.proposals_in_flight()
         if workers == 1 or len(others) <= 1:
             for plan in others:
-                self.store.write_proposal(plan.id, ask(plan), plan.to_dict())
-        else:
-            with ThreadPoolExecutor(max_workers=workers) as pool:
-                futures = [(plan, pool.submit(ask, plan)) for plan in others]
-                for plan, fut in futures:
-                    self.store.write_proposal(plan.id, fut.result(), plan.to_dict())
+                if stop.is_set():
+                    return
+                keep(plan, ask(plan))
+            return
+        pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="forge-propose")
+        try:
+            futures = {pool.submit(ask, plan): plan for plan in others}
+            for fut in as_completed(futures):
+                keep(futures[fut], fut.result())
+                if stop.is_set():
+                    return
+        finally:
+            pool.shutdown(wait=not stop.is_set(), cancel_futures=True)
+
+
+class _Proposer:
+    """The designer's side of a generation, in a thread: ``work(stop)`` proposes and queues jobs;
+    when it ends, for any reason, the job stream is finished so the executor stops waiting for more.
+    An error it raised is raised again in the driver by :meth:`raise_error`, after the children
+    already queued have trained (their rewards were good; only the designer failed)."""
+
+    def __init__(self, work: Callable[[threading.Event], None], stream: JobStream) -> None:
+        self._stop = threading.Event()
+        self._error: BaseException | None = None
+
+        def main() -> None:
+            try:
+                work(self._stop)
+            except BaseException as exc:  # noqa: BLE001 - handed to the driver thread
+                self._error = exc
+            finally:
+                stream.finish()
+
+        # a daemon: Ctrl-C must not wait for a reply the run no longer needs
+        self._thread = threading.Thread(target=main, name="forge-proposer", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Send no new request; wait for the thread only if it has already finished its work."""
+        self._stop.set()
+        self._thread.join(timeout=0.1)
+
+    def raise_error(self) -> None:
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
 
 
 def _missing(plan: ChildPlan) -> Proposal:

@@ -11,11 +11,11 @@ from __future__ import annotations
 import logging
 import time
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable
 
 from forge.adapt.candidate import CandidateResult
 from forge.errors import ForgeError
-from forge.execution.base import EventCallback, ResultCallback
+from forge.execution.base import EventCallback, Jobs, ResultCallback, as_stream
 from forge.execution.jobs import DEFAULT_TRAINER, CandidateJob, Trainer, load_prior, payload_to_result, run_job, set_threads
 from forge.stopping import sigterm_kept
 
@@ -167,24 +167,23 @@ class RayExecutor:
             self._prior_ref = self.ray.put(self.prior_loader(self.prior_dir, "cpu"))
         return self._prior_ref
 
-    def run(self, jobs: Sequence[CandidateJob], on_result: ResultCallback, on_event: EventCallback | None = None) -> None:
+    def run(self, jobs: Jobs, on_result: ResultCallback, on_event: EventCallback | None = None) -> None:
+        """Submit each job as soon as it is ready (Ray queues what the cluster cannot start yet) and
+        call ``on_result`` in the driver as results arrive."""
         ray = self.ray
         if self._events is None:
             self._events = self._new_events()
-        prior = self._prior() if any(j.uses_prior for j in jobs) else None
+        stream = as_stream(jobs)
         opts = {"num_cpus": self.num_cpus, "num_gpus": self.num_gpus, "max_retries": self.max_retries}
         pending: dict[Any, CandidateJob] = {}
         attempts: dict[str, int] = {}
 
         def submit(job: CandidateJob) -> None:
             attempts[job.id] = attempts.get(job.id, 0) + 1
-            ref = self._remote.options(**opts).remote(
-                job, self.trainer, prior if job.uses_prior else None, self._events, self.torch_threads
-            )
+            prior = self._prior() if job.uses_prior else None  # put in the object store once, on first use
+            ref = self._remote.options(**opts).remote(job, self.trainer, prior, self._events, self.torch_threads)
             pending[ref] = job
 
-        for job in jobs:
-            submit(job)
         started: dict[str, float] = {}
 
         def drain() -> None:
@@ -201,7 +200,16 @@ class RayExecutor:
                     on_event(kind, ident, steps)
 
         try:
-            while pending:
+            while pending or not stream.ended:
+                if pending:
+                    arrived = stream.ready()
+                else:  # nothing running: wait for the next job rather than spin
+                    job = stream.next(timeout=0.5)
+                    arrived = [job] if job is not None else []
+                for job in arrived:
+                    submit(job)
+                if not pending:
+                    continue
                 done, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
                 drain()
                 for ref in done:

@@ -14,10 +14,10 @@ import multiprocessing as mp
 import os
 import signal
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Callable
 
 from forge.adapt.candidate import CandidateResult
-from forge.execution.base import EventCallback, ResultCallback
+from forge.execution.base import EventCallback, Jobs, ResultCallback, as_stream
 from forge.execution.jobs import (
     DEFAULT_TRAINER,
     CandidateJob,
@@ -257,10 +257,11 @@ class SerialExecutor:
                     wall_time_s=time.monotonic() - start,
                 )
 
-    def run(self, jobs: Sequence[CandidateJob], on_result: ResultCallback, on_event: EventCallback | None = None) -> None:
-        """Run ``jobs`` in order; ``on_result(job, result)`` is called in the driver after each one."""
+    def run(self, jobs: Jobs, on_result: ResultCallback, on_event: EventCallback | None = None) -> None:
+        """Run ``jobs`` in order, each as soon as it is ready; ``on_result(job, result)`` is called in
+        the driver after each one."""
         try:
-            for job in jobs:
+            for job in as_stream(jobs):
                 on_result(job, self.run_one(job, on_event))
         except BaseException:
             self._kill()  # Ctrl-C or a driver error: the in-flight candidate is simply not recorded

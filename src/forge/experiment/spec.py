@@ -100,12 +100,12 @@ class ExperimentSpec:
 
     def run_config(self, cell: Cell) -> Any:
         """The cell's RunConfig, exactly as ``forge evolve`` would build it from the same options."""
-        from forge.evolution.commands import build_run_config
+        from forge.evolution.config import build_run_config
 
         return build_run_config(
-            task=self.task, prior=Path(self.prior) if self.prior else None, method=cell.method,
-            designer=self.designer, seed=cell.seed, overrides=[split_label(s)[1] for s in self.overrides_for(cell)],
-            config_file=Path(self.config_file) if self.config_file else None, task_files=list(self.task_files),
+            task=self.task, prior=self.prior, method=cell.method, designer=self.designer, seed=cell.seed,
+            overrides=[split_label(s)[1] for s in self.overrides_for(cell)], config_file=self.config_file,
+            task_files=list(self.task_files),
         )
 
     def check(self) -> dict[str, Any]:

@@ -1,4 +1,4 @@
-"""The command line's consoles and its error guard, shared by every package's ``commands`` module.
+"""The command line's consoles and its error guard, shared by every module of ``forge.cli``.
 
 ``console`` writes progress and messages to stderr, ``out`` writes results to stdout (so a command's
 output can be piped), and :func:`guard` turns FORGE's own errors into one sentence and an exit

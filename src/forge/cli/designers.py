@@ -42,7 +42,7 @@ def propose_command(
     no_trial: bool = typer.Option(False, "--no-trial", help="Validate only; skip the trial run on sampled states."),
 ) -> None:
     """Write N reward proposals (code, prompt, raw reply, rationale) for a task into --out."""
-    from forge.console import console, guard, out
+    from forge.cli.console import console, guard, out
 
     result = guard(lambda: _propose(
         task, designer, n, list(parent or []), out_dir, seed, no_fitness, base_url, model, temperature,

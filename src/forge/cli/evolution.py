@@ -2,75 +2,15 @@
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
-from typing import Any, List, Optional
+from typing import List, Optional
 
 import typer
-from rich.console import Console
 
+from forge.cli.console import console
 from forge.errors import ConfigError
 
-console = Console(stderr=True)
-
-
-def build_run_config(
-    *,
-    task: str | None,
-    prior: Path | None = None,
-    method: str | None = None,
-    designer: str | None = None,
-    reward_files: list[Path] | None = None,
-    generations: int | None = None,
-    population: int | None = None,
-    islands: int | None = None,
-    capacity: int | None = None,
-    budget: int | None = None,
-    seed: int | None = None,
-    executor: str | None = None,
-    ray_address: str | None = None,
-    gpus_per_candidate: float | None = None,
-    overrides: list[str] | None = None,
-    config_file: Path | None = None,
-    task_files: list[str] | None = None,
-) -> Any:
-    """A RunConfig from CLI values (None = not given) over an optional YAML file; ``--set`` wins last."""
-    from forge.evolution.config import load_config_file, resolve_config
-
-    base = load_config_file(config_file) if config_file else {}
-    cli: dict[str, Any] = {
-        "task": task,
-        "prior": str(Path(prior).resolve()) if prior else None,
-        "evolution.method": method,
-        "designer": designer,
-        "reward_files": [str(Path(p).resolve()) for p in reward_files] if reward_files else None,
-        "evolution.generations": generations,
-        "evolution.population": population,
-        "evolution.islands": islands,
-        "evolution.capacity": capacity,
-        "evolution.budget": budget,
-        "evolution.seed": seed,
-        "executor.kind": executor,
-        "executor.ray_address": ray_address,
-        "executor.gpus_per_candidate": gpus_per_candidate,
-        "task_files": task_files or None,
-    }
-    if designer is None and "designer" not in base:
-        from forge.designers.factory import default_designer
-
-        cli["designer"] = "scripted" if reward_files else default_designer()
-    if executor is None and ray_address is not None:
-        cli["executor.kind"] = "ray"
-    cfg = resolve_config(base, cli, list(overrides or []))
-    if cfg.designer == "llm" and cfg.propose_workers == 1 and "propose_workers" not in base \
-            and not any(o.startswith("propose_workers=") for o in overrides or []):
-        import dataclasses
-
-        # K designer requests in flight (docs/llm.md); an explicit llm.max_in_flight (or its env variable) caps it
-        limit = cfg.llm.max_in_flight or os.environ.get("FORGE_LLM_MAX_IN_FLIGHT") or cfg.evolution.population
-        cfg = dataclasses.replace(cfg, propose_workers=max(1, min(int(limit), cfg.evolution.population)))
-    return cfg
 
 
 def _task_files(ctx: typer.Context) -> list[str]:
@@ -80,7 +20,7 @@ def _task_files(ctx: typer.Context) -> list[str]:
 
 
 def register(app: typer.Typer) -> None:
-    from forge.console import guard
+    from forge.cli.console import guard
 
     @app.command("evolve")
     def evolve_command(
@@ -112,6 +52,8 @@ def register(app: typer.Typer) -> None:
         from forge.evolution.view import RichObserver
 
         def go() -> None:
+            from forge.evolution.config import build_run_config
+
             cfg = build_run_config(
                 task=task, prior=prior, method=method, designer=designer, reward_files=reward_file,
                 generations=generations, population=population, islands=islands, capacity=capacity, budget=budget,

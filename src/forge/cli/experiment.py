@@ -6,10 +6,10 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
-console = Console(stderr=True)
+from forge.cli.console import console, out
+
 
 
 def _split(value: Optional[str]) -> Optional[list[str]]:
@@ -17,7 +17,7 @@ def _split(value: Optional[str]) -> Optional[list[str]]:
 
 
 def register(app: typer.Typer) -> None:
-    from forge.console import guard
+    from forge.cli.console import guard
 
     group = typer.Typer(
         help="Grids of methods × variants × seeds, each cell an ordinary run directory; resumable cell by cell.",
@@ -56,7 +56,7 @@ def register(app: typer.Typer) -> None:
             import time
 
             from forge.errors import ConfigError
-            from forge.evolution.commands import _task_files
+            from forge.cli.evolution import _task_files
             from forge.experiment.runner import run_experiment
             from forge.experiment.view import RichExperimentObserver
             from forge.experiment.spec import ExperimentSpec, parse_variants
@@ -123,7 +123,7 @@ def register(app: typer.Typer) -> None:
             for s in states:
                 table.add_row(s.cell.path, s.status, f"{s.generation}/{s.generations}",
                               "-" if s.best is None else f"{s.best:.4g}", (s.error or "").splitlines()[0] if s.error else "")
-            Console().print(table)
+            out.print(table)
             done = sum(s.status == "finished" for s in states)
             console.print(f"{done}/{len(states)} cells finished")
 

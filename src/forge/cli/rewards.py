@@ -12,10 +12,10 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
+from forge.cli.console import console, out
 from forge.errors import ForgeError
 
 
@@ -94,9 +94,8 @@ def check_file(
 
 
 def _print_report(report: dict[str, Any], code: int) -> None:
-    out = Console()
     if code == 2:
-        Console(stderr=True).print(Text.assemble(("error: ", "bold red"), report["error"] or "unknown error"))
+        console.print(Text.assemble(("error: ", "bold red"), report["error"] or "unknown error"))
         return
     if not report["ok"]:
         stage = f" at {report['stage']}" if report["stage"] else ""

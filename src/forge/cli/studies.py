@@ -6,10 +6,10 @@ from pathlib import Path
 from typing import Any, Optional
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
-console = Console(stderr=True)
+from forge.cli.console import console, out
+
 
 
 def _ints(text: Optional[str], what: str) -> Optional[list[int]]:
@@ -36,11 +36,11 @@ def print_summary(summary: dict[str, Any], title: str) -> None:
     for name, g in summary["groups"].items():
         table.add_row(name, str(len(g["scores"])), f"{g['iqm']['value']:.3g} [{g['iqm']['low']:.3g}, {g['iqm']['high']:.3g}]",
                       f"{g['mean']['value']:.3g}", ", ".join(f"{x:.3g}" for x in g["scores"]))
-    Console().print(table)
+    out.print(table)
 
 
 def register(app: typer.Typer) -> None:
-    from forge.console import guard
+    from forge.cli.console import guard
     from forge.evolution.resume import executor_overrides
     from forge.experiment.spec import parse_seeds
 

@@ -7,11 +7,10 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.console import Console
 
+from forge.cli.console import console, guard
 from forge.errors import ForgeError
 
-console = Console(stderr=True)
 
 
 def register(app: typer.Typer) -> None:
@@ -27,20 +26,18 @@ def register(app: typer.Typer) -> None:
         from forge.experiment.store import ExperimentStore
         from forge.report.html import build_report
 
-        try:
+        def build() -> Path:
             experiments = [ExperimentStore(r).exists() for r in runs]
             if all(experiments):
                 from forge.report.experiment_html import build_experiment_report
 
-                path = build_experiment_report(runs, out)
-            elif len(runs) == 1:
-                path = build_report(runs[0], out)
-            else:
-                lone = ", ".join(str(r) for r, is_exp in zip(runs, experiments) if not is_exp)
-                raise ForgeError(f"only experiment directories can share a report, and {lone} is not one "
-                                 "(report a run directory on its own)")
-        except ForgeError as exc:
-            console.print(f"[bold red]error:[/] {exc}")
-            raise typer.Exit(2) from None
+                return build_experiment_report(runs, out)
+            if len(runs) == 1:
+                return build_report(runs[0], out)
+            lone = ", ".join(str(r) for r, is_exp in zip(runs, experiments) if not is_exp)
+            raise ForgeError(f"only experiment directories can share a report, and {lone} is not one "
+                             "(report a run directory on its own)")
+
+        path = guard(build)
         console.print(f"report: {path}")
         print(path)

@@ -10,7 +10,7 @@ import typer
 
 
 def register(app: typer.Typer) -> None:
-    from forge.console import guard, out
+    from forge.cli.console import guard, out
 
     @app.command("pretrain")
     def pretrain_command(

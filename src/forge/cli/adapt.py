@@ -10,8 +10,8 @@ import typer
 
 
 def register(app: typer.Typer) -> None:
-    from forge.console import guard, out
-    from forge.console import out as stdout
+    from forge.cli.console import guard, out
+    from forge.cli.console import out as stdout
 
     @app.command("evaluate")
     def evaluate_command(

@@ -1,4 +1,9 @@
-"""The ``forge`` command line. Thin: each command parses its options and calls the library."""
+"""The ``forge`` command line, the top layer of the package. Thin: each command parses its options and
+calls the library; nothing below this package imports it.
+
+One module per group of commands (``forge.cli.evolution`` holds ``forge evolve`` and ``forge
+resume``, ...); each defines ``register(app)``.
+"""
 
 from __future__ import annotations
 
@@ -13,7 +18,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from forge.console import console, guard, out
+from forge.cli.console import console, guard, out
 
 app = typer.Typer(
     add_completion=False,
@@ -113,14 +118,14 @@ def quickstart_command(
 
 
 COMMAND_MODULES: tuple[str, ...] = (
-    "forge.rewards.commands",
-    "forge.designers.commands",
-    "forge.prior.commands",
-    "forge.adapt.commands",
-    "forge.evolution.commands",
-    "forge.experiment.commands",
-    "forge.studies.commands",
-    "forge.report.commands",
+    "forge.cli.rewards",
+    "forge.cli.designers",
+    "forge.cli.prior",
+    "forge.cli.adapt",
+    "forge.cli.evolution",
+    "forge.cli.experiment",
+    "forge.cli.studies",
+    "forge.cli.report",
 )
 """Modules that add commands to ``app``; each defines ``register(app: typer.Typer)``."""
 
