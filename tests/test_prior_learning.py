@@ -205,7 +205,7 @@ def test_pretrain_pipeline_on_line(tmp_path, line_embodiment):
 
 
 def test_explore_envs_reuse_only_cycling_factories():
-    from forge.prior.rnd import ExploreEnvs
+    from forge.prior.explore_envs import ExploreEnvs
 
     made: list[str] = []
 

@@ -18,7 +18,7 @@ from forge.cli import build_app
 from forge.errors import ForgeError, Interrupted
 from forge.prior import PriorConfig, PriorTrainer, pretrain
 from forge.prior.pretrain import EXPLORE_DIR, EXPLORE_PARTIAL, METRICS_FILE, TRAIN_CHECKPOINT
-from forge.prior.rnd import EXPLORE_STATE, _Exploration, explore
+from forge.prior.exploration import EXPLORE_STATE, _Exploration, explore
 from forge.stopping import Terminated, stop_on_sigterm
 
 TINY = dict(explore_steps=600, seed_steps=300, explore_episode_steps=100, train_steps=120, hidden_dim=32, phi_hidden_dim=32, feature_dim=8,

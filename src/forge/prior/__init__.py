@@ -10,7 +10,8 @@ from forge.prior.hilp import HILP
 from forge.prior.networks import Actor, FeatureNet, SuccessorFeatures
 from forge.prior.pretrain import PriorTrainer, pretrain
 from forge.prior.recording import collect_episodes
-from forge.prior.rnd import RND, explore
+from forge.prior.exploration import explore
+from forge.prior.rnd import RND
 from forge.prior.sf import SFAgent
 
 __all__ = [

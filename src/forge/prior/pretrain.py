@@ -28,8 +28,9 @@ from forge.io import atomic_torch_save, atomic_write_json, atomic_write_text, re
 from forge.prior.artifact import MANIFEST, SkillPrior
 from forge.prior.buffer import EpisodeBuffer, TorchTransitions
 from forge.prior.config import BUFFER_VARIANTS, PriorConfig, changed_settings, exploration_settings
+from forge.prior.exploration import explore
 from forge.prior.hilp import HILP
-from forge.prior.rnd import _Bar, explore
+from forge.prior.progress import ProgressBar
 from forge.prior.sf import SFAgent
 from forge.prior.recording import unit_action_scale
 from forge.stopping import stopped_by, stops_between_steps
@@ -154,7 +155,7 @@ class PriorTrainer:
         ``KeyboardInterrupt`` is re-raised, when Ctrl-C or SIGTERM stops the training: the signal
         is acted on between two steps, so the saved state is one an uninterrupted run passes through.
         """
-        bar = _Bar(steps, "pretrain", progress)
+        bar = ProgressBar(steps, "pretrain", progress)
         start, t0 = self.steps, time.perf_counter()
         last: dict[str, float] = {}
 
