@@ -3,7 +3,10 @@
 Every chat request is answered with a valid cheetah reward whose speed weight is a hash of the
 request, so different prompts get different rewards and the same prompt the same one. It counts the
 requests, how many were in flight at once, and when each reply went out; ``delay(n)`` (n = 1 for the
-first request) says how long the server thinks before answering request n.
+first request) says how long the server thinks before answering request n, and ``failure(n)`` an
+HTTP status to answer it with instead (None: answer), sent with ``Retry-After: 0`` for a 429.
+``answered`` counts the successful replies per request body: a run that asks nothing twice keeps
+every count at 1.
 """
 
 from __future__ import annotations
@@ -27,8 +30,11 @@ def compute_reward(observation, action):
 
 
 class FakeChatServer:
-    def __init__(self, delay: Callable[[int], float] = lambda n: 0.0) -> None:
+    def __init__(self, delay: Callable[[int], float] = lambda n: 0.0,
+                 failure: Callable[[int], int | None] = lambda n: None) -> None:
         self.chats = 0
+        self.answered: dict[str, int] = {}
+        self.failure = failure
         self.in_flight = 0
         self.max_in_flight = 0
         self.reply_times: list[float] = []
@@ -40,9 +46,11 @@ class FakeChatServer:
             def log_message(self, *a):  # quiet
                 pass
 
-            def _send(self, body: dict) -> None:
+            def _send(self, body: dict, status: int = 200) -> None:
                 data = json.dumps(body).encode()
-                self.send_response(200)
+                self.send_response(status)
+                if status == 429:
+                    self.send_header("Retry-After", "0")
                 self.send_header("Content-Type", "application/json")
                 self.send_header("Content-Length", str(len(data)))
                 self.end_headers()
@@ -60,6 +68,13 @@ class FakeChatServer:
                     outer.max_in_flight = max(outer.max_in_flight, outer.in_flight)
                 try:
                     time.sleep(outer.delay(n))
+                    status = outer.failure(n)
+                    if status is not None:
+                        self._send({"error": {"message": "overloaded", "type": "server_error"}}, status)
+                        return
+                    digest = hashlib.sha256(req).hexdigest()
+                    with lock:
+                        outer.answered[digest] = outer.answered.get(digest, 0) + 1
                     w = 0.5 + int(hashlib.sha256(req).hexdigest()[:6], 16) / 16**6
                     text = f"Reward forward speed.\n\n```python\n{CODE.format(w=round(w, 4))}```"
                     self._send({

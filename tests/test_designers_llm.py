@@ -269,10 +269,14 @@ def test_timeout_is_retried(fake_llm, cheetah):
     assert time.monotonic() - started < 1.4  # it did not wait for the slow reply
 
 
-def test_persistent_timeouts_fail_only_the_proposal(fake_llm, cheetah):
+def test_persistent_timeouts_stop_the_designer_instead_of_failing_the_reward(fake_llm, cheetah):
+    """A server that outlasts the retries is down, not a judge of the reward: the designer raises
+    (the run stops and asks again on resume) and names the setting that waits longer."""
     fake_llm.responder = lambda req: {"sleep": 0.6, "content": GOOD_REPLY}
-    [p] = LLMDesigner(fake_llm.config(timeout_s=0.2, max_retries=1)).initial(cheetah, 1, seed=0)
-    assert not p.ok and "failed 2 times" in p.error
+    with pytest.raises(LLMError) as info:
+        LLMDesigner(fake_llm.config(timeout_s=0.2, max_retries=1)).initial(cheetah, 1, seed=0)
+    message = str(info.value)
+    assert "kept failing" in message and "over 2 tries" in message and "FORGE_LLM_MAX_RETRIES" in message
 
 
 def test_bad_request_fails_only_the_proposal(fake_llm, cheetah):

@@ -9,7 +9,7 @@ All three return :class:`Proposal` records and implement :class:`RewardDesigner`
 with :func:`make_designer`.
 """
 
-from forge.designers.base import ParentInfo, Proposal, RewardDesigner, UsageCounter
+from forge.designers.base import DesignerUnavailable, ParentInfo, Proposal, RewardDesigner, UsageCounter
 from forge.designers.factory import DESIGNERS, make_designer
 from forge.designers.llm import LLMDesigner
 from forge.designers.llm_config import LLMConfig, LLMError
@@ -18,6 +18,7 @@ from forge.designers.prompts import PromptSet, load_prompts
 from forge.designers.scripted import ScriptedDesigner
 
 __all__ = [
+    "DesignerUnavailable",
     "DESIGNERS",
     "LLMConfig",
     "LLMDesigner",

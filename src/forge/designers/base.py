@@ -15,7 +15,15 @@ import threading
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol, Sequence, runtime_checkable
 
+from forge.errors import ForgeError
 from forge.tasks.spec import TaskSpec
+
+
+class DesignerUnavailable(ForgeError):
+    """The designer cannot answer at all right now (an LLM endpoint down, overloaded past its retries,
+    refusing the key): not a verdict on any reward. A run stops on it, records nothing for the
+    children left unanswered, and proposes them again on ``forge resume``."""
+
 
 @dataclass
 class Proposal:

@@ -14,9 +14,11 @@ Why the moving parts exist:
   and a cached run is reproducible even though sampling at temperature 1 is not.
 * **Concurrency.** Up to ``max_in_flight`` proposals are worked on at once (one thread each, each
   with at most one request outstanding), which is what a batching server wants.
-* **Fatal versus local errors.** An unreachable endpoint, a wrong key or an unknown model would fail
-  every proposal the same way, so they raise a :class:`ForgeError` naming the setting to fix; a
-  request the server refuses (400, e.g. a prompt too long) fails only its own proposal.
+* **Fatal versus local errors.** An unreachable endpoint, a wrong key, an unknown model, or server
+  errors, rate limits and timeouts that outlast the retries are the endpoint's failure, not the
+  reward's, so they raise :class:`LLMError` (a ``DesignerUnavailable``) naming what to fix: a run
+  stops on it and asks again on resume. A request the server refuses outright (400, e.g. a prompt too
+  long) fails only its own proposal.
 
 The settings live in :mod:`forge.designers.llm_config` and the pure reply-text helpers in
 :mod:`forge.designers.replies`. What is left here is one state machine per proposal (ask, retry,
@@ -266,7 +268,12 @@ class LLMDesigner:
                 f"cannot reach the LLM endpoint {self.config.base_url} ({_describe(last)}) after {tries} tries; "
                 f"start the server or set {ENV_BASE_URL} to its address"
             )
-        raise _RequestFailed(f"the LLM request failed {tries} times; the last error: {_describe(last)}")
+        # a server error, a rate limit or a timeout that outlasted every retry says nothing about the
+        # reward it was asked for: the run stops and asks again on resume, rather than record a failure
+        raise LLMError(
+            f"the LLM endpoint {self.config.base_url} kept failing ({_describe(last)}) over {tries} tries; "
+            f"wait for it to recover, or raise FORGE_LLM_MAX_RETRIES to wait longer"
+        )
 
     # ---------------------------------------------------------------- the wire
 

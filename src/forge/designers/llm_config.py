@@ -11,6 +11,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping
 
+from forge.designers.base import DesignerUnavailable
 from forge.errors import ConfigError, ForgeError
 
 ENV_BASE_URL = "FORGE_LLM_BASE_URL"
@@ -28,7 +29,7 @@ ENV_NUMBERS = {
 BUILT_IN_DEFAULTS: dict[str, Any] = {"temperature": 1.0, "max_in_flight": 4, "max_retries": 5, "timeout_s": 120.0}
 """What a setting left None and unset in the environment resolves to."""
 
-class LLMError(ForgeError):
+class LLMError(DesignerUnavailable):
     """The LLM endpoint cannot serve this run at all (unreachable, unauthorised, unknown model)."""
 
 

@@ -36,7 +36,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from forge.adapt.candidate import CandidateResult
-from forge.designers.base import ParentInfo, Proposal, RewardDesigner
+from forge.designers.base import DesignerUnavailable, ParentInfo, Proposal, RewardDesigner
 from forge.errors import ConfigError, Interrupted
 from forge.evolution import database as dbf
 from forge.evolution import tensorboard_log
@@ -196,6 +196,13 @@ class Evolution:
             self._save_state(state)
             raise RunInterrupted(
                 f"stopped by {stopped_by(stop)}; finished individuals are kept, continue with: forge resume {self.store.root}"
+            ) from None
+        except DesignerUnavailable as exc:
+            state["status"] = "stopped"
+            self._save_state(state)
+            raise DesignerUnavailable(
+                f"{exc}. The run stopped; every finished individual and every answered proposal is kept, and the "
+                f"children still without a reward are asked for again with: forge resume {self.store.root}"
             ) from None
         finally:
             if self._owns_executor and self._executor is not None:
@@ -382,14 +389,22 @@ class Evolution:
                 keep(plan, ask(plan))
             return
         pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="forge-propose")
+        first_error: BaseException | None = None
         try:
             futures = {pool.submit(ask, plan): plan for plan in others}
             for fut in as_completed(futures):
-                keep(futures[fut], fut.result())
+                try:
+                    prop = fut.result()
+                except Exception as exc:  # noqa: BLE001 - the answers still arriving are kept first
+                    first_error = first_error or exc
+                    continue
+                keep(futures[fut], prop)
                 if stop.is_set():
                     return
         finally:
             pool.shutdown(wait=not stop.is_set(), cancel_futures=True)
+        if first_error is not None:
+            raise first_error
 
 
 class _Proposer:
