@@ -417,3 +417,16 @@ def test_propose_cli_unreachable_exits_with_one_sentence(tmp_path, monkeypatch):
     assert result.exit_code == 2
     text = " ".join(result.output.split())
     assert "FORGE_LLM_BASE_URL" in text and "cannot reach" in text and "Traceback" not in text
+
+
+def test_an_overlong_reply_is_rejected_and_stored_small(fake_llm, cheetah, tmp_path):
+    """A 1 MB reply is no reward; it fails its proposal after the repairs, and what the cache and the
+    repair conversation keep of it stays bounded (it had grown to 33 MB through six repairs)."""
+    fake_llm.responder = lambda req: "x" * 1_000_000
+    cache = tmp_path / "cache"
+    [p] = LLMDesigner(fake_llm.config(cache_dir=str(cache), max_repairs=5)).initial(cheetah, 1, seed=0)
+    assert not p.ok and "characters long" in p.error
+    stored = sum(f.stat().st_size for f in cache.rglob("*") if f.is_file())
+    assert stored < 2_000_000, stored  # six replies of at most 200,001 characters, no conversation of them
+    sent = [len(json.dumps(r["messages"])) for r in fake_llm.requests]
+    assert max(sent) < 20_000  # a repair never sends the bulk back

@@ -168,17 +168,37 @@ def test_experiment_runs_every_cell_as_a_run_directory_and_aggregates(tmp_path):
         run_experiment(spec(seeds=(5,)), root)
 
 
-def test_a_failing_cell_is_recorded_and_the_others_finish(tmp_path):
+def test_a_failing_cell_is_recorded_and_the_others_finish(tmp_path, monkeypatch):
     root = tmp_path / "E"
-    # prior-only runs the real learner, which needs the (missing) prior; revolve-auto runs the synthetic one
-    bad = spec(methods=("revolve-auto", "prior-only"), seeds=(0,), prior=str(tmp_path / "missing-prior"),
-               settings=(TINY[0], *TINY[2:], "revolve-auto:trainer=forge.execution.synthetic:train"))
-    with pytest.raises(ExperimentIncomplete, match="prior-only/default/seed-0: prior .* does not exist"):
-        run_experiment(bad, root)
+    import forge.evolution.loop as loop
+
+    real = loop.run_evolution
+
+    def crashes_in_one_cell(config, run_dir, **kw):  # what a lost node or a bug does to one cell's run
+        if config.evolution.method == "prior-only":
+            raise RuntimeError("the node running this cell went away")
+        return real(config, run_dir, **kw)
+
+    monkeypatch.setattr(loop, "run_evolution", crashes_in_one_cell)
+    both = spec(methods=("revolve-auto", "prior-only"), seeds=(0,),
+                settings=(TINY[0], *TINY[2:], "trainer=forge.execution.synthetic:train"))
+    with pytest.raises(ExperimentIncomplete, match="prior-only/default/seed-0"):
+        run_experiment(both, root)
     by = {s.cell.path: s for s in cell_states(root)}
     assert by["revolve-auto/default/seed-0"].status == "finished"
     assert by["prior-only/default/seed-0"].status == "failed"
-    assert "does not exist" in json.loads((root / "cells.json").read_text())["failed"]["prior-only/default/seed-0"]
+    assert "went away" in json.loads((root / "cells.json").read_text())["failed"]["prior-only/default/seed-0"]
+
+
+def test_a_cell_that_cannot_start_stops_the_experiment_before_any_cell_runs(tmp_path):
+    """A missing prior (or a damaged one, a prior of another body, a bad reward file) is found for every
+    cell before the first one trains: one sentence naming the cell, nothing run."""
+    root = tmp_path / "E"
+    bad = spec(methods=("revolve-auto", "prior-only"), seeds=(0,), prior=str(tmp_path / "missing-prior"),
+               settings=(TINY[0], *TINY[2:], "revolve-auto:trainer=forge.execution.synthetic:train"))
+    with pytest.raises(ConfigError, match="cell prior-only/default/seed-0: prior .* does not exist"):
+        run_experiment(bad, root)
+    assert not (root / "revolve-auto").exists()
 
 
 def _forge(*args: str) -> subprocess.Popen:

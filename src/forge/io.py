@@ -16,6 +16,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from forge.errors import DamagedFileError
+
 
 def _current_umask() -> int:
     mask = os.umask(0)
@@ -69,8 +71,16 @@ def atomic_write_json(path: str | Path, obj: Any) -> Path:
 
 
 def read_json(path: str | Path) -> Any:
-    with open(path, encoding="utf-8") as fh:
-        return json.load(fh)
+    """The JSON value in ``path``; a file that is not JSON (cut short by a crash, edited, not FORGE's)
+    raises :class:`~forge.errors.DamagedFileError` naming it, instead of a bare decoding error."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except json.JSONDecodeError as exc:
+        raise DamagedFileError(f"{path} is damaged: not valid JSON ({exc.msg} at line {exc.lineno}); "
+                               "restore it from a copy") from None
+    except UnicodeDecodeError:
+        raise DamagedFileError(f"{path} is damaged: not text; restore it from a copy") from None
 
 
 def atomic_save_npy(path: str | Path, array: np.ndarray) -> Path:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from forge.errors import ConfigError
+from forge.fields import check_field_types, require
 
 
 @dataclass(frozen=True)
@@ -87,6 +88,21 @@ class AdaptConfig:
     """Show a progress bar while training (single candidates from the command line)."""
 
     def __post_init__(self) -> None:
+        check_field_types(self, "adapt.")
+        for name in ("lr", "sac_lr", "residual_weight"):
+            require(getattr(self, name) > 0, f"adapt.{name}", "be positive", getattr(self, name))
+        for name in ("gamma", "sac_gamma"):
+            require(0.0 < getattr(self, name) < 1.0, f"adapt.{name}", "lie strictly between 0 and 1", getattr(self, name))
+        for name in ("tau", "sac_tau"):
+            require(0.0 < getattr(self, name) <= 1.0, f"adapt.{name}", "lie in (0, 1]", getattr(self, name))
+        for name in ("noise_std", "noise_clip", "ridge", "sac_learning_starts"):
+            require(getattr(self, name) >= 0, f"adapt.{name}", "be 0 or more", getattr(self, name))
+        for name in ("online_capacity", "sac_hidden"):
+            require(getattr(self, name) >= 1, f"adapt.{name}", "be at least 1", getattr(self, name))
+        if self.eval_episodes is not None:
+            require(self.eval_episodes >= 1, "adapt.eval_episodes", "be at least 1", self.eval_episodes)
+        if self.torch_threads is not None:
+            require(self.torch_threads >= 1, "adapt.torch_threads", "be at least 1", self.torch_threads)
         if not 0.0 <= self.offline_fraction <= 1.0:
             raise ConfigError(f"offline_fraction must be in [0, 1], got {self.offline_fraction}")
         for name in ("batch_size", "relabel_size", "refit_every", "actor_delay", "sac_batch_size", "sac_chunk"):

@@ -78,6 +78,8 @@ def _propose(
     from forge.tasks import get_task
 
     task = get_task(task_name)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ForgeError(f"--out {out_dir} is a file; pass a folder for the proposals")
     if designer_name not in ("auto", "llm", "mutate"):
         raise ForgeError(f"forge propose takes --designer llm, mutate or auto, not {designer_name!r}")
     infos = [ParentInfo(id=path.stem, source=_read_parent(path)) for path in parents]

@@ -78,7 +78,7 @@ def register(app: typer.Typer) -> None:
         """Episodes, successes and extremes (max door hinge, max torso height) of a prior's buffer."""
         from rich.table import Table
 
-        from forge.prior.coverage import prior_coverage
+        from forge.prior.coverage import health_line, prior_coverage
 
         report = guard(lambda: prior_coverage(prior))
         if as_json:
@@ -93,3 +93,4 @@ def register(app: typer.Typer) -> None:
             table.add_row(name, *[("-" if row[c] is None else f"{row[c]:.3f}" if isinstance(row[c], float) else str(row[c]))
                                   for c in ("episodes", "transitions", "successes", *extra)])
         out.print(table)
+        out.print(health_line(report.get("health")), highlight=False)

@@ -42,6 +42,7 @@ from forge.designers.cache import ResponseCache, request_key
 from forge.designers.checks import Checker, checker_for, reward_error_types
 from forge.designers.llm_config import ENV_API_KEY, ENV_BASE_URL, ENV_MODEL, LLMConfig, LLMError
 from forge.designers.replies import format_reward_error, rationale_from_reply, strip_thinking
+from forge.rewards.extract import MAX_TEXT_CHARS
 from forge.tasks.spec import TaskSpec
 
 log = logging.getLogger(__name__)
@@ -197,7 +198,7 @@ class LLMDesigner:
                 log.info("reply %d of a %s proposal rejected: %s", attempt + 1, operator, str(exc))
                 if attempt + 1 < attempts:
                     conversation = conversation + [
-                        {"role": "assistant", "content": reply},
+                        {"role": "assistant", "content": _as_repeated(reply)},
                         P.repair_message(task, self.prompts(task), last_error),
                     ]
                 continue
@@ -246,6 +247,9 @@ class LLMDesigner:
                 log.warning("LLM request failed (%s); try %d of %d", exc, retry + 1, self.config.max_retries + 1)
                 continue
             elapsed = time.monotonic() - started
+            if len(content) > MAX_REPLY_CHARS:  # no reward is that long; keep what is stored bounded
+                log.warning("an LLM reply of %d characters was cut to %d", len(content), MAX_REPLY_CHARS)
+                content = content[:MAX_REPLY_CHARS]
             prompt_tokens, completion_tokens = usage
             totals.requests += 1
             totals.prompt_tokens += prompt_tokens
@@ -381,6 +385,20 @@ class LLMDesigner:
             f"cannot reach the LLM endpoint {self.config.base_url} ({_describe(last)}) after "
             f"{self.config.max_retries + 1} tries; start the server or set {ENV_BASE_URL} to its address"
         )
+
+
+MAX_REPLY_CHARS = MAX_TEXT_CHARS + 1
+"""A reply is kept to this many characters, one more than a reward text may have, so an overlong reply
+is still rejected for its length while the run directory and the cache stay small (a 1 MB reply had
+grown to 33 MB on disk through its repairs and their cache entries)."""
+
+
+def _as_repeated(reply: str) -> str:
+    """The assistant turn a repair conversation carries for ``reply``: the reply itself, or, for one
+    too long to be a reward, a short note in its place (sending it back would only repeat the bulk)."""
+    if len(reply) <= MAX_TEXT_CHARS:
+        return reply
+    return f"[my previous reply, {len(reply):,} characters or more, longer than a reward may be; not repeated]"
 
 
 class _Transient(Exception):

@@ -83,6 +83,10 @@ class LLMConfig:
             value = getattr(self, name)
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float)) or value < low):
                 raise ConfigError(f"LLM setting {name} must be a number {words}, got {value!r}")
+        if self.base_url is not None and not str(self.base_url).startswith(("http://", "https://")):
+            raise ConfigError(
+                f"the LLM base URL {self.base_url!r} needs its scheme: set {ENV_BASE_URL} (or llm.base_url) to "
+                f"http://{self.base_url} or https://{self.base_url}")
         if self.timeout_s is not None and (not isinstance(self.timeout_s, (int, float)) or self.timeout_s <= 0):
             raise ConfigError(f"LLM setting timeout_s must be a positive number of seconds, got {self.timeout_s!r}")
 

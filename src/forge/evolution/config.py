@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 import yaml
 
 from forge.errors import ConfigError
+from forge.fields import check_field_types, require
 from forge.evolution.methods import DEFAULT_METHOD, get_method
 
 from forge.execution.jobs import DEFAULT_TRAINER
@@ -55,6 +56,7 @@ class EvolutionConfig:
     """Seed of every draw the search makes (plans, designer seeds, training seeds)."""
 
     def __post_init__(self) -> None:
+        check_field_types(self, "evolution.")
         get_method(self.method)
         for name in ("generations", "population", "islands", "capacity", "budget"):
             if int(getattr(self, name)) < 1:
@@ -93,6 +95,11 @@ class ExecutorConfig:
     modules a --task-file or a custom trainer imports that the cluster's nodes do not have installed."""
 
     def __post_init__(self) -> None:
+        check_field_types(self, "executor.")
+        if self.timeout_s is not None:
+            require(self.timeout_s > 0, "executor.timeout_s", "be positive (seconds a candidate may train)", self.timeout_s)
+        if self.torch_threads is not None:
+            require(self.torch_threads >= 1, "executor.torch_threads", "be at least 1", self.torch_threads)
         if self.kind not in ("serial", "ray"):
             raise ConfigError(f"unknown executor {self.kind!r}; choose serial or ray")
         if int(self.infra_retries) < 0:
@@ -151,10 +158,11 @@ class RunConfig:
     """Designer calls in flight at once within a generation; None: see :meth:`proposals_in_flight`."""
 
     def __post_init__(self) -> None:
+        check_field_types(self)
         if self.designer not in ("llm", "mutate", "scripted", "synthetic"):
             raise ConfigError(f"unknown designer {self.designer!r}; choose llm, mutate or scripted")
-        if self.propose_workers is not None and (not isinstance(self.propose_workers, int) or self.propose_workers < 1):
-            raise ConfigError(f"propose_workers must be a whole number of at least 1, got {self.propose_workers!r}")
+        if self.propose_workers is not None:
+            require(self.propose_workers >= 1, "propose_workers", "be at least 1", self.propose_workers)
         if self.designer == "scripted" and not self.reward_files:
             raise ConfigError("the scripted designer needs reward files; pass --reward-file FILE (repeatable)")
         if get_method(self.evolution.method).uses_prior and not self.prior and self.trainer == DEFAULT_TRAINER:

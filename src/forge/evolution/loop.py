@@ -48,6 +48,7 @@ from forge.evolution.assembly import (
     resolved_config_dict,
 )
 from forge.evolution.config import RunConfig
+from forge.evolution.preflight import preflight
 from forge.evolution.planning import INITIAL_KEY, ChildPlan, int_seed, n_islands, plan_generation, select
 from forge.evolution.store import RunStore
 from forge.execution.base import Executor, JobStream
@@ -137,10 +138,10 @@ class Evolution:
         return self._task
 
     def _check(self) -> None:
-        _ = self.task  # an unknown task or a designer without an endpoint fails here, before anything is written
+        """Everything that can fail before training fails here, before anything is written: an unknown
+        task, a designer without an endpoint, and what :func:`~forge.evolution.preflight.preflight` checks."""
+        preflight(self.config, self.task)
         _ = self.designer
-        if self.method.uses_prior and self.config.prior and not Path(self.config.prior).is_dir():
-            raise ConfigError(f"prior {self.config.prior} does not exist; make one with forge pretrain or fix --prior")
 
     # state
     def _initial_state(self) -> dict[str, Any]:
@@ -162,6 +163,8 @@ class Evolution:
         self.store.write_state(state)
 
     def run(self) -> RunOutcome:
+        if self.store.root.exists() and not self.store.root.is_dir():
+            raise ConfigError(f"{self.store.root} is a file, not a run directory; pass another --out")
         self._check()
         self._t0 = time.monotonic()
         self._pretrain_steps = pretraining_env_steps(self.config.prior if self.method.uses_prior else None)

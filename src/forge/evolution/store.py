@@ -27,7 +27,7 @@ from typing import Any, Iterable, Mapping
 
 from forge.adapt.candidate import CandidateResult
 from forge.adapt.checkpoint import Checkpoint
-from forge.errors import ForgeError
+from forge.errors import DamagedFileError, ForgeError
 from forge.io import atomic_write_json, atomic_write_text, read_json
 
 STATE_VERSION = 1
@@ -172,7 +172,12 @@ class RunStore:
         path = self.ind(ident) / "checkpoint"
         if not (path / "checkpoint.json").is_file():
             return None
-        return Checkpoint.load(path).to_bytes()
+        try:
+            return Checkpoint.load(path).to_bytes()
+        except Exception as exc:  # noqa: BLE001 - safetensors and JSON each fail their own way
+            raise DamagedFileError(
+                f"the checkpoint of {ident} ({path}) is damaged ({type(exc).__name__}); restore it from a copy: "
+                "the children of this generation inherit it") from None
 
     def individual_ids(self) -> list[str]:
         if not self.individuals_dir.is_dir():

@@ -44,6 +44,7 @@ def open_ray(address: str | None, **init_options: Any) -> tuple[Any, bool]:
     ray = _import_ray()
     if ray.is_initialized():
         return ray, False
+    _refuse_unreachable(address)
     try:
         with sigterm_kept():
             ray.init(address=address, include_dashboard=False, **init_options)
@@ -53,6 +54,26 @@ def open_ray(address: str | None, **init_options: Any) -> tuple[Any, bool]:
             "or check --ray-address"
         ) from None
     return ray, True
+
+
+def _refuse_unreachable(address: str | None, timeout_s: float = 5.0) -> None:
+    """A ``host:port`` (or ``ray://host:port``) nobody listens on fails at once: ``ray.init`` itself
+    retries such an address for over a minute before it gives up."""
+    if not address or address == "auto" or address.startswith("local"):
+        return
+    hostport = address.split("://", 1)[-1].rsplit("/", 1)[0]
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        return  # not a form we can probe; Ray judges it
+    import socket
+
+    try:
+        with socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout_s):
+            return
+    except OSError as exc:
+        raise RayUnavailableError(
+            f"nothing answers at the Ray address {address} ({exc.strerror or exc}); start the cluster with "
+            "`ray start --head` or check --ray-address") from None
 
 
 def _task_body(job: CandidateJob, trainer: str | Trainer, prior: Any, events: Any, threads: int | None) -> dict[str, Any]:

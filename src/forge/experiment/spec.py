@@ -124,7 +124,30 @@ class ExperimentSpec:
                     "as Ray tasks: use one or the other (cells in parallel with serial candidates inside, or one "
                     "cell at a time with executor.kind=ray)")
             configs[cell.path] = config
+        self._preflight(configs)
         return configs
+
+    def _preflight(self, configs: Mapping[str, Any]) -> None:
+        """What each cell's run would check at its start (the prior and its body, the trainer, the
+        reward files), done for every cell before the first one runs; cells that share those parts
+        are checked once."""
+        from forge.errors import ForgeError
+        from forge.evolution.preflight import preflight
+        from forge.tasks import get_task, load_task_file
+
+        for f in self.task_files:
+            load_task_file(f)
+        seen: set[tuple[Any, ...]] = set()
+        for path, config in configs.items():
+            key = (config.task, tuple(sorted(config.task_options.items())), config.method.uses_prior and config.prior,
+                   config.trainer, config.designer, config.reward_files)
+            if key in seen:
+                continue
+            seen.add(key)
+            try:
+                preflight(config, get_task(config.task, **dict(config.task_options)))
+            except ForgeError as exc:
+                raise ConfigError(f"cell {path}: {exc}") from None
 
     # ---------------------------------------------------------------- storage
     def to_dict(self) -> dict[str, Any]:

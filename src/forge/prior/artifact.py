@@ -171,3 +171,26 @@ class SkillPrior:
             module.eval()
         buffer = EpisodeBuffer.load(directory / m.get("buffer", BUFFER_DIR), mmap=mmap)
         return cls(phi, actor, sf, t["phi_mean"], t["cov"], t["cov_pinv"], buffer, config, m)
+
+
+def open_prior(directory: str | Path, embodiment: str | None = None, device: str = "cpu") -> SkillPrior:
+    """:meth:`SkillPrior.load`, with every way a prior directory can be unusable as one sentence that
+    names it: no prior there, a damaged manifest, networks or buffer, or (with ``embodiment``) a prior
+    of another body than the task's. What a run checks before any candidate trains."""
+    directory = Path(directory)
+    try:
+        prior = SkillPrior.load(directory, device)
+    except PriorNotFoundError:
+        raise
+    except ForgeError as exc:  # it names the damaged file
+        raise ForgeError(f"{exc}, or make the prior {directory} again with forge pretrain") from None
+    except Exception as exc:  # noqa: BLE001 - safetensors, torch and numpy each fail in their own way
+        detail = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise ForgeError(
+            f"the prior {directory} is damaged ({type(exc).__name__}{': ' + detail if detail else ''}); "
+            "make it again with forge pretrain, or pass another --prior") from None
+    have = prior.manifest.get("embodiment")
+    if embodiment is not None and have != embodiment:
+        raise ForgeError(f"the prior {directory} is of the {have!r} body, and this task needs a {embodiment!r} prior; "
+                         f"pass one made with forge pretrain --embodiment {embodiment}")
+    return prior

@@ -321,14 +321,22 @@ class EpisodeBuffer:
         if not (directory / META_FILE).is_file():
             raise EpisodeBufferError(f"{directory} holds no complete buffer (no {META_FILE}); re-run the phase that writes it")
         head = read_json(directory / META_FILE)
-        buf = cls(head["obs_dim"], head["act_dim"], {k: tuple(v) for k, v in head["field_shapes"].items()}, capacity=1)
+        try:
+            buf = cls(head["obs_dim"], head["act_dim"], {k: tuple(v) for k, v in head["field_shapes"].items()}, capacity=1)
+        except (KeyError, TypeError, AttributeError, ValueError):
+            raise EpisodeBufferError(f"{directory / META_FILE} is damaged (not a FORGE buffer description); "
+                                     "re-create the buffer") from None
         mode = "r" if mmap else None
 
         def load(name: str) -> np.ndarray:
             path = directory / f"{name}.npy"
             if not path.is_file():
                 raise EpisodeBufferError(f"buffer {directory} lacks {path.name}; the directory is damaged, re-create it")
-            return np.load(path, mmap_mode=mode, allow_pickle=False)
+            try:
+                return np.load(path, mmap_mode=mode, allow_pickle=False)
+            except (ValueError, OSError, EOFError) as exc:  # cut short ("mmap length is greater ..."), or not .npy
+                raise EpisodeBufferError(f"buffer file {path} is damaged ({exc}); re-create the buffer "
+                                         "(run the forge pretrain phase that wrote it again)") from None
 
         buf._arrays = {k: load(k) for k in CORE}
         buf._fields = {k: load(f"field.{k}") for k in buf.field_shapes}

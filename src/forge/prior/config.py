@@ -23,6 +23,9 @@ def changed_settings(saved: Mapping[str, Any], current: Mapping[str, Any]) -> li
     return sorted(k for k in saved.keys() | current.keys() if saved.get(k) != current.get(k))
 
 
+BEFORE_KEYS_EXISTED: dict[str, Any] = {"explore_episode_steps": 0, "explore_truncate_stuck": 0, "phi_bound_targets": 0}
+"""How a prior was made before these settings were recorded (its directory lacks them)."""
+
 EXPLORER_KEYS = ("seed", "seed_steps", "obs_clip", "noise_std", "noise_clip", "actor_update_every")
 """Besides the ``explore_*`` and ``rnd_*`` settings, those the exploration reads (the TD3 explorer
 shares its target smoothing and actor delay with the successor-feature agent)."""
@@ -55,6 +58,7 @@ class PriorConfig:
     p_future_goal: float = 0.625
     geom_p: float = 0.99
     phi_mean_momentum: float = 0.005  # EMA rate of the feature mean mu (frozen at the end)
+    phi_bound_targets: int = 1  # 1: clip bootstrapped values at -1/(1-gamma), the least a value can be; 0: do not
 
     # --- successor features / actor
     lr: float = 3e-4
@@ -135,6 +139,8 @@ class PriorConfig:
             raise ConfigError(f"gamma must lie strictly between 0 and 1, got {self.gamma}")
         if self.explore_steps < 0 or self.train_steps < 0 or self.explore_episode_steps < 0:
             raise ConfigError("explore_steps, train_steps and explore_episode_steps must be >= 0")
+        if self.phi_bound_targets not in (0, 1):
+            raise ConfigError(f"phi_bound_targets must be 0 or 1, got {self.phi_bound_targets}")
         if self.explore_truncate_stuck not in (0, 1):
             raise ConfigError(f"explore_truncate_stuck must be 0 or 1, got {self.explore_truncate_stuck}")
         if self.device not in ("auto", "cpu") and not self.device.startswith("cuda"):
@@ -147,8 +153,10 @@ class PriorConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "PriorConfig":
+        """The config a prior directory recorded; settings added since it was written take the value
+        that describes how it was made (:data:`BEFORE_KEYS_EXISTED`), not today's default."""
         names = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: v for k, v in data.items() if k in names})
+        return cls(**{k: v for k, v in {**BEFORE_KEYS_EXISTED, **data}.items() if k in names})
 
     def resolved_device(self) -> str:
         import torch

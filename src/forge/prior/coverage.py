@@ -82,4 +82,18 @@ def prior_coverage(prior_dir: str | Path) -> dict[str, Any]:
     out = coverage(buf, m["embodiment"])
     out["prior"] = str(prior_dir)
     out["buffer_variant"] = m.get("buffer_variant")
+    out["health"] = m.get("health")  # None: made before pretraining checked its own health
     return out
+
+
+def health_line(health: dict[str, Any] | None) -> str:
+    """One line on how the pretraining went (``forge coverage`` prints it under the table)."""
+    if not health:
+        return "health: not recorded (this prior was made before pretraining checked its own health)"
+    growth = health.get("phi_loss_growth")
+    facts = (f"phi loss {growth:.1f}x its first logged value" if growth is not None else "no phi loss logged",
+             f"lowest mean value {health['lowest_v_mean']:.1f} (bound {health['value_floor']:.1f})"
+             if health.get("lowest_v_mean") is not None else "no value logged")
+    if health.get("healthy"):
+        return f"health: healthy ({'; '.join(facts)})"
+    return f"health: UNHEALTHY: {'; '.join(health.get('problems') or [])} ({'; '.join(facts)})"

@@ -6,6 +6,11 @@ function of the number of steps from s to g, so ‖φ(s) - φ(g)‖ learns a tem
 embedding in which "how far apart in time" is Euclidean length. Training is expectile regression of
 V toward r + γ V̄(s', g) with Polyak-averaged targets; expectile 0.5 is plain regression on the
 data's own behaviour, higher values lean towards the shortest paths the data contains.
+
+No value of this reward can lie below -1/(1-γ) (a goal never reached), so the bootstrapped V̄ is
+clipped there (``bound_targets``). Without it, a distance the network overshoots feeds its own
+target: on a humanoid buffer of long, slowly varying episodes the same-episode errors fed each other
+until the loss grew 800,000-fold in 10,000 steps (benchmarks/RESULTS.md, "One prior per body").
 """
 
 from __future__ import annotations
@@ -26,8 +31,11 @@ class HILP(torch.nn.Module):
     """The φ pair, its targets, the optimiser and the running feature mean μ."""
 
     def __init__(self, obs_dim: int, feature_dim: int, hidden: int, lr: float, tau: float, gamma: float,
-                 expectile: float, mean_momentum: float):
+                 expectile: float, mean_momentum: float, bound_targets: bool = True):
         super().__init__()
+        self.value_floor = -1.0 / (1.0 - gamma)
+        """The least value a state-goal pair can have: -1 per step, for ever."""
+        self.bound_targets = bound_targets
         self.phi = FeatureNet(obs_dim, feature_dim, hidden, n_nets=2)
         self.phi_target = copy.deepcopy(self.phi).requires_grad_(False)
         self.opt = make_adam(self.phi.parameters(), lr)
@@ -54,12 +62,12 @@ class HILP(torch.nn.Module):
         with torch.no_grad():
             if self.expectile == 0.5:  # symmetric weights: the advantage's sign is not needed
                 tg = self.phi_target(torch.cat([next_obs, goals], 0))  # (2, 2B, d)
-                next_v = self.value(tg[:, :b], tg[:, b:])  # (2, B)
+                next_v = self._bounded(self.value(tg[:, :b], tg[:, b:]))  # (2, B)
                 adv = torch.zeros_like(reward)
             else:
                 tg = self.phi_target(torch.cat([next_obs, obs, goals], 0))  # (2, 3B, d)
-                next_v = self.value(tg[:, :b], tg[:, 2 * b :])
-                v_t = self.value(tg[:, b : 2 * b], tg[:, 2 * b :]).mean(0)
+                next_v = self._bounded(self.value(tg[:, :b], tg[:, 2 * b :]))
+                v_t = self._bounded(self.value(tg[:, b : 2 * b], tg[:, 2 * b :])).mean(0)
                 adv = reward + self.gamma * mask * next_v.min(0).values - v_t
             q_k = reward + self.gamma * mask * next_v  # (2, B)
         cur = self.phi(torch.cat([obs, goals], 0))
@@ -76,7 +84,11 @@ class HILP(torch.nn.Module):
                 self.mean_initialised = True
             else:
                 self.mean.lerp_(batch_mean, self.momentum)
-        return {"phi_loss": loss.detach(), "v_mean": v.detach().mean()}
+        v = v.detach()
+        return {"phi_loss": loss.detach(), "v_mean": v.mean(), "v_min": v.min()}
+
+    def _bounded(self, v: torch.Tensor) -> torch.Tensor:
+        return v.clamp_min(self.value_floor) if self.bound_targets else v
 
     def features(self, obs: torch.Tensor) -> torch.Tensor:
         """Centred features φ̃ = φ_1(s) - μ, without gradient."""

@@ -27,8 +27,9 @@ from forge.errors import ForgeError, Interrupted
 from forge.io import atomic_torch_save, atomic_write_json, atomic_write_text, read_json
 from forge.prior.artifact import MANIFEST, SkillPrior
 from forge.prior.buffer import EpisodeBuffer, TorchTransitions
-from forge.prior.config import BUFFER_VARIANTS, PriorConfig, changed_settings, exploration_settings
+from forge.prior.config import BEFORE_KEYS_EXISTED, BUFFER_VARIANTS, PriorConfig, changed_settings, exploration_settings
 from forge.prior.exploration import explore
+from forge.prior.health import HealthMonitor
 from forge.prior.hilp import HILP
 from forge.prior.progress import ProgressBar
 from forge.prior.sf import SFAgent
@@ -47,8 +48,6 @@ TRAIN_CHECKPOINT = "train_checkpoint.pt"
 CHECKPOINT_EVERY = 10_000
 RESUMABLE_CHANGES = ("device", "threads", "train_steps")
 """Settings a checkpointed training may continue under: where it runs, and how long it goes on."""
-BEFORE_KEYS_EXISTED = {"explore_episode_steps": 0, "explore_truncate_stuck": 0}
-"""How exploration ran before these settings were recorded (a pretraining directory written then)."""
 
 
 def set_threads(config: PriorConfig) -> int:
@@ -88,7 +87,7 @@ class PriorTrainer:
         with torch.random.fork_rng(devices=[]):  # seeded init without touching the caller's RNG
             torch.manual_seed(c.seed)
             self.hilp = HILP(buffer.obs_dim, d, c.phi_hidden_dim, c.phi_lr, c.phi_tau, c.gamma, c.expectile,
-                             c.phi_mean_momentum).to(device)
+                             c.phi_mean_momentum, bound_targets=bool(c.phi_bound_targets)).to(device)
             self.agent = SFAgent(buffer.obs_dim, buffer.act_dim, d, c.hidden_dim, c.lr, c.sf_tau, c.gamma, c.noise_std,
                                  c.noise_clip, c.actor_update_every, c.bc_alpha).to(device)
         self.hilp.set_normaliser(loc, scale)
@@ -232,7 +231,7 @@ def _resume_training(trainer: PriorTrainer, path: Path, config: PriorConfig) -> 
                          f"({type(exc).__name__}); delete it to train the prior from its first gradient step "
                          "(the buffers are kept)") from None
     ours = {k: v for k, v in config.to_dict().items() if k not in RESUMABLE_CHANGES}
-    theirs = {k: v for k, v in saved["config"].items() if k not in RESUMABLE_CHANGES}
+    theirs = {k: v for k, v in {**BEFORE_KEYS_EXISTED, **saved["config"]}.items() if k not in RESUMABLE_CHANGES}
     diff = changed_settings(theirs, ours)
     if diff:
         raise ForgeError(f"{path} holds a training made with other settings ({', '.join(diff)}); pass the same settings "
@@ -274,7 +273,7 @@ def pretrain(
     end the call with :class:`~forge.errors.Interrupted`; calling again with the same arguments
     continues where it stopped, to the same prior.
     """
-    from forge.tasks import embodiment_tasks, get_embodiment
+    from forge.tasks import get_embodiment
 
     if buffer_variant not in BUFFER_VARIANTS:
         raise ForgeError(f"unknown buffer variant {buffer_variant!r}; choose one of {', '.join(BUFFER_VARIANTS)}")
@@ -303,9 +302,46 @@ def pretrain(
     centre, half = unit_action_scale(probe.action_space)
     probe.close()
     t_start = time.perf_counter()
-    parts: list[EpisodeBuffer] = []
     summary: dict[str, Any] = {"device": device, "threads": threads}
+    buffer = _phase_buffers(out, embodiment, config, buffer_variant, expert, n_expert, explore_from, progress,
+                            checkpoint_every, device, summary)
+    trainer = PriorTrainer(buffer, config, centre, half, device)
+    checkpoint_path = out / TRAIN_CHECKPOINT
+    rows = _resume_training(trainer, checkpoint_path, config)
+    health = HealthMonitor(trainer.hilp.value_floor)
+    for row in rows:  # a resumed training's earlier rows count too
+        health.observe(json.loads(row))
 
+    def on_log(row: dict[str, Any]) -> None:
+        rows.append(json.dumps(row))
+        health.observe(row)
+
+    def save_checkpoint() -> None:
+        atomic_torch_save(checkpoint_path, {"trainer": trainer.state_dict(), "config": config.to_dict(),
+                                            "metric_rows": list(rows)})
+
+    try:
+        summary["train"] = trainer.train(config.train_steps, progress=progress, on_log=on_log,
+                                         checkpoint=save_checkpoint, checkpoint_every=checkpoint_every)
+    except KeyboardInterrupt as stop:
+        raise Interrupted(
+            f"stopped by {stopped_by(stop)} at gradient step {trainer.steps:,} of {config.train_steps:,}; the buffers "
+            f"and the training so far are kept in {out}: run the same forge pretrain command to continue") from None
+    atomic_write_text(out / METRICS_FILE, "\n".join(rows) + ("\n" if rows else ""))
+    manifest = _manifest(emb, embodiment, buffer, buffer_variant, expert, explore_from, provenance, summary,
+                         centre, half, health, time.perf_counter() - t_start)
+    prior = trainer.to_prior(config, manifest)
+    prior.save(out)
+    checkpoint_path.unlink(missing_ok=True)  # the prior is complete (manifest written last)
+    return prior
+
+
+def _phase_buffers(out: Path, embodiment: str, config: PriorConfig, buffer_variant: str, expert: str | None,
+                   n_expert: int, explore_from: str | Path | None, progress: bool, checkpoint_every: int,
+                   device: str, summary: dict[str, Any]) -> EpisodeBuffer:
+    """The training buffer: the finished phases read back from ``out``, the others run (or, with
+    ``explore_from``, the exploration taken from another prior) and saved as they finish."""
+    parts: list[EpisodeBuffer] = []
     if "rnd" in buffer_variant:
         phase = out / EXPLORE_DIR
         if (phase / "buffer.json").is_file():
@@ -326,7 +362,6 @@ def pretrain(
             shutil.rmtree(phase / EXPLORE_PARTIAL, ignore_errors=True)  # the buffer is complete (buffer.json last)
         summary["explore"] = rnd_buf.meta.get("explore", {})
         parts.append(rnd_buf)
-
     if "expert" in buffer_variant:
         from forge.prior.expert import load_expert
 
@@ -338,27 +373,14 @@ def pretrain(
             exp_buf.save(phase)
         summary["expert"] = exp_buf.meta.get("expert", {})
         parts.append(exp_buf)
+    return parts[0] if len(parts) == 1 else _concat(parts)
 
-    buffer = parts[0] if len(parts) == 1 else _concat(parts)
-    trainer = PriorTrainer(buffer, config, centre, half, device)
-    checkpoint_path = out / TRAIN_CHECKPOINT
-    rows = _resume_training(trainer, checkpoint_path, config)
 
-    def on_log(row: dict[str, Any]) -> None:
-        rows.append(json.dumps(row))
+def _manifest(emb: Any, embodiment: str, buffer: EpisodeBuffer, buffer_variant: str, expert: str | None,
+              explore_from: str | Path | None, provenance: Mapping[str, Any] | None, summary: dict[str, Any],
+              centre: np.ndarray, half: np.ndarray, health: HealthMonitor, wall_s: float) -> dict[str, Any]:
+    from forge.tasks import embodiment_tasks
 
-    def save_checkpoint() -> None:
-        atomic_torch_save(checkpoint_path, {"trainer": trainer.state_dict(), "config": config.to_dict(),
-                                            "metric_rows": list(rows)})
-
-    try:
-        summary["train"] = trainer.train(config.train_steps, progress=progress, on_log=on_log,
-                                         checkpoint=save_checkpoint, checkpoint_every=checkpoint_every)
-    except KeyboardInterrupt as stop:
-        raise Interrupted(
-            f"stopped by {stopped_by(stop)} at gradient step {trainer.steps:,} of {config.train_steps:,}; the buffers "
-            f"and the training so far are kept in {out}: run the same forge pretrain command to continue") from None
-    atomic_write_text(out / METRICS_FILE, "\n".join(rows) + ("\n" if rows else ""))
     manifest = {
         "embodiment": embodiment,
         "tasks": [t.name for t in embodiment_tasks(embodiment)],
@@ -372,15 +394,13 @@ def pretrain(
         "explore_from": str(explore_from) if explore_from else None,
         "provenance": dict(provenance or {}),
         "training": summary,
-        "total_wall_time_s": time.perf_counter() - t_start,
+        "health": health.summary(),
+        "total_wall_time_s": wall_s,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     manifest["pretraining_env_steps"] = (manifest["env_steps"] + manifest["expert_transitions"]
                                          + int((provenance or {}).get("upstream_env_steps", 0)))
-    prior = trainer.to_prior(config, manifest)
-    prior.save(out)
-    checkpoint_path.unlink(missing_ok=True)  # the prior is complete (manifest written last)
-    return prior
+    return manifest
 
 
 def exploration_of(source: str | Path, embodiment: str) -> EpisodeBuffer:

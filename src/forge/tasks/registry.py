@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import logging
 import sys
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -14,6 +15,8 @@ import numpy as np
 from forge.errors import ForgeError, UnknownTaskError
 from forge.tasks.builtin import BUILTIN_EMBODIMENTS, BUILTIN_TASKS
 from forge.tasks.spec import Embodiment, RewardInput, TaskSpec
+
+log = logging.getLogger(__name__)
 
 _USER_TASKS: dict[str, TaskSpec] = {}
 _FILE_TASKS: dict[str, tuple[str, tuple[str, ...]]] = {}  # resolved path -> (text digest, its task names)
@@ -34,8 +37,12 @@ def register(spec: TaskSpec, embodiment: Embodiment | None = None, overwrite: bo
     If the task's embodiment is unknown, pass ``embodiment`` (or build the spec with
     :func:`gym_task`, which registers one for you).
     """
-    if not overwrite and (spec.name in BUILTIN_TASKS or spec.name in _USER_TASKS):
-        raise ForgeError(f"a task named {spec.name!r} exists already; pick another name or pass overwrite=True")
+    if spec.name in BUILTIN_TASKS:
+        raise ForgeError(f"{spec.name!r} is a built-in task and cannot be replaced; give your task another name")
+    if spec.name in _USER_TASKS:
+        if not overwrite:
+            raise ForgeError(f"a task named {spec.name!r} exists already; pick another name or pass overwrite=True")
+        log.warning("task %r is registered again; the new definition replaces the earlier one", spec.name)
     if embodiment is not None:
         if embodiment.name != spec.embodiment:
             raise ForgeError(f"task {spec.name!r} names embodiment {spec.embodiment!r} but {embodiment.name!r} was given")
