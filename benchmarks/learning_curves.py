@@ -1,16 +1,21 @@
-"""Learning curves of the three starts on cheetah-run: the prior's pi0/psi0, fresh networks on the
-prior's phi, and SB3 SAC from scratch.
+"""Learning curves of four starts on any task: the prior's pi0/psi0, fresh networks on the prior's
+phi, SB3 SAC from scratch (the paper's baseline) and sb3-contrib's CrossQ from scratch (the strongest
+cheap peer at one update per env step).
 
 Each cell (reward x start x seed) trains once to the last checkpoint and is scored at every
-checkpoint with the task's deterministic evaluation (mean forward velocity, m/s). Evaluation time is
-not counted in the wall-clock column; the FORGE starts' time includes relabeling and the skill fit.
-Results are appended to a JSON-lines file one finished cell at a time, so an interrupted study
-resumes where it stopped (finished cells are skipped, a half-done cell is redone).
+checkpoint with the task's deterministic evaluation (its fitness, e.g. mean forward velocity in m/s,
+or metres travelled for a task that counts the whole horizon). Evaluation time is not counted in
+the wall-clock column; the FORGE starts' time includes relabeling and the skill fit. Results are
+appended to a JSON-lines file one finished cell at a time, so an interrupted study resumes where it
+stopped (finished cells are skipped, a half-done cell is redone).
 
 Usage (what benchmarks/RESULTS.md records):
 
-    python benchmarks/learning_curves.py --out curves.jsonl                       # shipped prior, the full grid
+    python benchmarks/learning_curves.py --out curves.jsonl                       # cheetah, shipped prior, full grid
     python benchmarks/learning_curves.py --prior DIR --starts prior --checkpoints 5000 --out curves.jsonl
+    python benchmarks/learning_curves.py --task-file examples/walker2d.py --task walker2d-distance \
+        --reward-file examples/walker2d_reward.py --prior priors/walker2d --checkpoints 2500 5000 10000 \
+        --threshold 1.0 --out walker.jsonl                                        # a task of your own
     python benchmarks/learning_curves.py --summary curves.jsonl                   # print the tables only
 
 ``--workers 2`` runs two cells at once, each on one torch thread (2-core machines: never more
@@ -34,7 +39,8 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-STARTS = ("prior", "fresh", "sac")
+STARTS = ("prior", "fresh", "sac", "crossq")
+SCRATCH = ("sac", "crossq")  # from-scratch learners: no prior, no FORGE settings
 REWARDS = ("forward_velocity", "target_speed")
 TASK = "cheetah-run"
 
@@ -48,6 +54,9 @@ class Cell:
     checkpoints: tuple[int, ...]
     eval_episodes: int
     overrides: tuple[tuple[str, Any], ...] = ()
+    task: str = TASK
+    reward_file: str = ""  # a reward program file; empty: the task's starter named ``reward``
+    task_files: tuple[str, ...] = ()
 
     def key(self) -> str:
         return json.dumps(asdict(self), sort_keys=True)  # tuples are written as JSON lists
@@ -100,9 +109,13 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
     from forge.rewards import RewardProgram
     from forge.tasks import evaluate, get_task
 
+    from forge.tasks import load_task_file
+
     torch.set_num_threads(1)
-    task = get_task(TASK)
-    source = (task.starter_dir / f"{cell.reward}.py").read_text()
+    for path in cell.task_files:
+        load_task_file(path)
+    task = get_task(cell.task)
+    source = Path(cell.reward_file).read_text() if cell.reward_file else (task.starter_dir / f"{cell.reward}.py").read_text()
     reward = CandidateReward(task, RewardProgram.from_source(source, task))
     marks = sorted(set(cell.checkpoints))
     budget = marks[-1]
@@ -125,10 +138,11 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
             progress_queue.put(clock["steps"] - clock["reported"])
             clock["reported"] = clock["steps"]
 
-    if cell.start == "sac":
+    if cell.start in SCRATCH:
         config = AdaptConfig.from_preset("cpu")
         holder["policy"] = lambda: sac_policy(holder["model"])
-        train_sac(task, reward, None, budget, config, cell.seed, "cpu", on_step, on_model=lambda m: holder.__setitem__("model", m))
+        train_sac(task, reward, None, budget, config, cell.seed, "cpu", on_step,
+                  on_model=lambda m: holder.__setitem__("model", m), algorithm=cell.start)
     else:
         config = AdaptConfig.from_preset("cpu", **dict(cell.overrides), initial_policy=cell.start)
         prior = SkillPrior.load(cell.prior)
@@ -172,17 +186,18 @@ def _fmt(values: list[float]) -> str:
 
 
 def summarise(rows: list[dict[str, Any]], threshold: float) -> str:
-    """Mean ± std per reward, start and checkpoint; wall-clock to first reach ``threshold`` m/s."""
+    """Mean ± std per reward, start and checkpoint; wall-clock to first reach ``threshold`` (fitness units)."""
     if not rows:
         return "no finished cells yet"
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for row in rows:
         c = row["cell"]
-        label = c["start"] + ("" if not c["overrides"] or c["start"] == "sac" else " " + ",".join(f"{k}={v}" for k, v in c["overrides"]))
-        prior = "" if c["start"] == "sac" else Path(c["prior"]).name
+        scratch = c["start"] in SCRATCH
+        label = c["start"] + ("" if not c["overrides"] or scratch else " " + ",".join(f"{k}={v}" for k, v in c["overrides"]))
+        prior = "" if scratch else Path(c["prior"]).name
         groups.setdefault((c["reward"], label, prior), []).append(row)
     steps = sorted({m["env_steps"] for row in rows for m in row["marks"]})
-    out = ["| reward | start | prior | seeds | " + " | ".join(f"{s / 1000:g}K" for s in steps) + f" | to {threshold:g} m/s (train s) |",
+    out = ["| reward | start | prior | seeds | " + " | ".join(f"{s / 1000:g}K" for s in steps) + f" | to {threshold:g} (train s) |",
            "|---" * (5 + len(steps)) + "|"]
     for (reward, label, prior), members in sorted(groups.items()):
         cells = []
@@ -202,13 +217,18 @@ def summarise(rows: list[dict[str, Any]], threshold: float) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default=TASK, help="task name (built in, or registered by --task-file)")
+    parser.add_argument("--task-file", dest="task_files", action="append", default=[], help="file that registers tasks")
     parser.add_argument("--prior", default=None, help="prior directory (default: the shipped quickstart prior)")
     parser.add_argument("--starts", nargs="+", choices=STARTS, default=list(STARTS))
-    parser.add_argument("--rewards", nargs="+", default=list(REWARDS), help="cheetah-run starter names")
+    parser.add_argument("--rewards", nargs="+", default=None, help="starter names of the task (cheetah-run: "
+                        + ", ".join(REWARDS) + ")")
+    parser.add_argument("--reward-file", dest="reward_files", action="append", default=[],
+                        help="reward program file (repeatable); replaces --rewards")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--checkpoints", nargs="+", type=int, default=[2500, 5000, 10_000, 20_000])
     parser.add_argument("--eval-episodes", type=int, default=2)
-    parser.add_argument("--threshold", type=float, default=1.5, help="m/s for the time-to-reach column")
+    parser.add_argument("--threshold", type=float, default=1.5, help="fitness for the time-to-reach column")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--out", default="learning_curves.jsonl", help="results file (JSON lines; resumed)")
@@ -220,16 +240,25 @@ def main(argv: list[str] | None = None) -> None:
         return
     from forge.quickstart import packaged_prior
 
+    if args.task != TASK and not args.prior and any(s not in SCRATCH for s in args.starts):
+        raise SystemExit(f"--prior is needed for the starts prior and fresh on {args.task}")
     prior = str(Path(args.prior).resolve()) if args.prior else str(packaged_prior())
     overrides = parse_overrides(args.overrides)
     marks = tuple(sorted(set(args.checkpoints)))
+    task_files = tuple(str(Path(f).resolve()) for f in args.task_files)
+    if args.reward_files:
+        rewards = [(Path(f).stem, str(Path(f).resolve())) for f in args.reward_files]
+    else:
+        rewards = [(name, "") for name in (args.rewards or (REWARDS if args.task == TASK else []))]
+    if not rewards:
+        raise SystemExit(f"name the rewards to train: --reward-file FILE or --rewards STARTER (of {args.task})")
     cells = []
-    for reward in args.rewards:
+    for reward, reward_file in rewards:
         for start in args.starts:
             for seed in args.seeds:
-                fine = start != "sac"
+                fine = start not in SCRATCH
                 cells.append(Cell(reward, start, seed, prior if fine else "", ((0,) + marks) if fine else marks,
-                                  args.eval_episodes, overrides if fine else ()))
+                                  args.eval_episodes, overrides if fine else (), args.task, reward_file, task_files))
     out = Path(args.out)
     done = {row["key"] for row in read_results(out)}
     todo = [c for c in cells if c.key() not in done]

@@ -51,3 +51,25 @@ def test_results_file_resumes_by_cell_and_ignores_a_cut_line(lc, tmp_path):
     assert same.key() in done and other.key() not in done
     assert lc.parse_overrides(["skill_intercept=true", "lr=0.001", "name=x"]) == (
         ("skill_intercept", True), ("lr", 0.001), ("name", "x"))
+
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def test_crossq_is_a_from_scratch_start_in_the_table(lc):
+    rows = [row(lc, "crossq", 0, (0.5, 1.0), (30, 60)), row(lc, "crossq", 1, (0.7, 2.0), (31, 62))]
+    for r in rows:
+        r["cell"]["prior"] = ""
+    line = next(x for x in lc.summarise(rows, threshold=1.5).splitlines() if "| crossq |" in x)
+    assert line.startswith("| forward_velocity | crossq |  | 0,1 | 0.60 ± 0.14 | 1.50 ± 0.71 | 1/2 seeds |")
+
+
+@pytest.mark.parametrize("start", ["sac", "crossq"])
+def test_a_task_file_task_trains_from_scratch_on_its_own_reward_file(lc, start):
+    """The user-task path: a task registered by a file, a reward program file, a from-scratch learner."""
+    cell = lc.Cell("walker2d_reward", start, 0, "", (300,), 1, (), "walker2d-distance",
+                   str(EXAMPLES / "walker2d_reward.py"), (str(EXAMPLES / "walker2d.py"),))
+    result = json.loads(lc.run_cell(cell))
+    assert result["key"] == cell.key() and [m["env_steps"] for m in result["marks"]] == [300]
+    mark = result["marks"][0]
+    assert abs(mark["fitness"]) < 5.0 and 1 <= mark["mean_length"] <= 1000  # metres in one short episode

@@ -174,3 +174,15 @@ def test_a_designer_failure_after_some_answers_keeps_the_children_already_answer
         server.close()
     trained_g1 = [i for i in store.individual_ids() if i.startswith("g01") and store.has_result(i)]
     assert len(trained_g1) == 1
+
+
+def test_exponent_notation_is_a_number_in_set_and_in_config_files(tmp_path):
+    """YAML 1.1 reads 1e-4 as a string; FORGE reads it as the number the docs' examples mean."""
+    cfg = build_run_config(task="cheetah-run", designer="synthetic",
+                           overrides=["trainer=" + TRAINER, "adapt.lr=1e-4", "adapt.ridge=1E-6"])
+    assert cfg.adapt.lr == 1e-4 and cfg.adapt.ridge == 1e-6
+    path = tmp_path / "run.yaml"
+    path.write_text("task: cheetah-run\ndesigner: synthetic\ntrainer: " + TRAINER + "\nadapt: {lr: 3e-4}\n")
+    assert build_run_config(task=None, config_file=path).adapt.lr == 3e-4
+    with pytest.raises(ConfigError, match="adapt.lr must be a number, got 'fast'"):
+        build_run_config(task="cheetah-run", designer="synthetic", overrides=["trainer=" + TRAINER, "adapt.lr=fast"])

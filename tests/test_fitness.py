@@ -80,3 +80,13 @@ def test_standup_task_scores_the_supine_start_near_zero_and_upright_high():
     upright = {"torso_z": np.full(10, 1.3), "quat_wxyz": np.tile([np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0], (10, 1))}
     assert task.fitness(upright) == pytest.approx(1.3 / 1.4)
     env.close()
+
+
+def test_distance_travelled_counts_the_whole_horizon():
+    from forge.tasks.fitness import X_POSITION_SIGNAL, distance_travelled
+
+    # a dive: 0.4 m in 3 steps then the episode ends; a walk: 2.5 m over 6 steps
+    assert distance_travelled({"x_position": np.array([0.0, 0.2, 0.4])}) == pytest.approx(0.4)
+    assert distance_travelled({"x_position": np.array([1.0, 1.5, 2.0, 2.5, 3.0, 3.5])}) == pytest.approx(2.5)
+    assert distance_travelled({"x_position": np.array([])}) == 0.0
+    assert X_POSITION_SIGNAL["x_position"](None, None, None, {"x_position": 1.25}) == 1.25

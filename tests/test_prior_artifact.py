@@ -26,10 +26,21 @@ def test_presets_and_overrides():
         PriorConfig.from_preset("huge")
     with pytest.raises(ConfigError, match="unknown prior setting"):
         PriorConfig.from_preset("cpu", hiden_dim=3)
-    with pytest.raises(ConfigError, match="needs a int"):
+    with pytest.raises(ConfigError, match="setting batch_size must be a whole number, got 'big'"):
         cpu.with_strings(["batch_size=big"])
+    assert cpu.with_strings(["phi_lr=1e-4", "expectile=1"]).phi_lr == 1e-4  # exponent notation is a number
+    assert isinstance(cpu.with_strings(["expectile=1"]).expectile, float)
     with pytest.raises(ConfigError):
         PriorConfig.from_preset("cpu", gamma=1.0)
+    with pytest.raises(ConfigError, match="batch_size"):
+        PriorConfig(batch_size=1)  # validated when made, not only through replace()
+    with pytest.raises(ConfigError, match="setting seed must be a whole number"):
+        PriorConfig(seed=1.5)
+    with pytest.raises(ConfigError, match="unknown prior setting"):
+        PriorConfig.from_dict({**cpu.to_dict(), "hiden_dim": 3})
+    assert PriorConfig.from_dict({**cpu.to_dict(), "extra": {}}) == cpu  # a key older priors held
+    legacy = {k: v for k, v in cpu.to_dict().items() if k not in ("phi_bound_targets", "phi_loss")}
+    assert PriorConfig.from_dict(legacy).phi_bound_targets == 0  # made before targets were bounded
     with pytest.raises(Exception):
         cpu.lr = 1.0  # frozen
     assert PriorConfig.from_dict(json.loads(json.dumps(cpu.to_dict()))) == cpu

@@ -10,9 +10,38 @@ names the setting, before its value checks run.
 from __future__ import annotations
 
 import dataclasses
+import re
 from typing import Any
 
 from forge.errors import ConfigError
+
+_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+"""Exponent notation without a dot (``1e-4``), which YAML 1.1 (PyYAML) reads as a string."""
+
+
+def scalar(value: Any) -> Any:
+    """``value`` with a string in exponent notation turned into the float it spells (``"1e-4"`` ->
+    0.0001): what YAML leaves a string, a user means as a number."""
+    if isinstance(value, str) and _NUMBER.fullmatch(value.strip()):
+        return float(value)
+    return value
+
+
+def parse_assignment(item: str) -> tuple[str, Any]:
+    """One ``key=value`` item of ``--set``: the value read as a YAML scalar (``3``, ``0.5``, ``1e-4``,
+    ``true``, ``[a, b]``), a string when it is none of those. The one parser of every config's ``--set``."""
+    import yaml
+
+    if "=" not in item:
+        raise ConfigError(f"--set expects key=value, got {item!r}")
+    key, raw = (s.strip() for s in item.split("=", 1))
+    if not key:
+        raise ConfigError(f"--set expects key=value, got {item!r}")
+    try:
+        value = yaml.safe_load(raw) if raw else ""
+    except yaml.YAMLError:
+        value = raw
+    return key, scalar(value)
 
 _WORDS = {"int": "a whole number", "float": "a number", "str": "a string", "bool": "true or false"}
 

@@ -152,11 +152,3 @@ PRESETS: dict[str, AdaptConfig] = {
 }
 
 
-def resolve_device(device: str) -> str:
-    import torch
-
-    if device == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError("device 'cuda' was requested but torch sees no GPU; use --set device=cpu")
-    return device

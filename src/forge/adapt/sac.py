@@ -21,10 +21,25 @@ log = logging.getLogger(__name__)
 SAC_KIND = SAC_LEARNER  # a checkpoint names the learner that can resume it
 
 
-def make_sac(env, config: AdaptConfig, seed: int, device: str, learning_starts: int):
+OFF_POLICY_ALGORITHMS = ("sac", "crossq")
+"""From-scratch learners: SB3 SAC (the paper's REvolve-auto baseline, at its settings) and sb3-contrib's
+CrossQ (batch-renormalised critics without target networks, built for sample efficiency at one
+update per env step), the strongest cheap peer a user with a reward in hand would pick; CrossQ runs
+at its library defaults (critic 2x1024, lr 1e-3, 100 random steps)."""
+
+
+def make_sac(env, config: AdaptConfig, seed: int, device: str, learning_starts: int, algorithm: str = "sac"):
     from stable_baselines3 import SAC
     from stable_baselines3.common.logger import Logger
 
+    if algorithm not in OFF_POLICY_ALGORITHMS:
+        raise ForgeError(f"unknown from-scratch learner {algorithm!r}; choose one of {', '.join(OFF_POLICY_ALGORITHMS)}")
+    if algorithm == "crossq":
+        from sb3_contrib import CrossQ
+
+        model = CrossQ("MlpPolicy", env, gamma=config.sac_gamma, seed=seed, device=device, verbose=0)
+        model.set_logger(Logger(folder=None, output_formats=[]))
+        return model
     model = SAC(
         "MlpPolicy",
         env,
@@ -69,8 +84,10 @@ def train_sac(
     device: str,
     progress: Callable[[int], None] | None = None,
     on_model: Callable[[Any], None] | None = None,
+    algorithm: str = "sac",
 ) -> tuple[Any, Checkpoint, dict[str, Any]]:
-    """Train SB3 SAC under the candidate reward for ``budget`` env steps, logging in chunks.
+    """Train SB3 SAC (or, with ``algorithm="crossq"``, CrossQ) under the candidate reward for
+    ``budget`` env steps, logging in chunks.
 
     ``on_model`` receives the SB3 model before learning starts, so a caller that evaluates the
     policy during training (learning curves) can reach it from its ``progress`` callback.
@@ -80,7 +97,7 @@ def train_sac(
     env = CandidateRewardWrapper(task.make_env(), reward)
     # From scratch SAC warms up on random actions; an inherited policy acts from the first step.
     learning_starts = min(config.sac_learning_starts, budget // 5) if init is None else 0
-    model = make_sac(env, config, seed, device, learning_starts)
+    model = make_sac(env, config, seed, device, learning_starts, algorithm)
     if init is not None:
         load_sac_weights(model, init)
     if on_model is not None:
@@ -121,7 +138,8 @@ def train_sac(
 
     model.learn(total_timesteps=budget, callback=ChunkLogger(), progress_bar=False)
     env.close()
-    metrics = {"learner": SAC_KIND, "chunks": chunks, "learning_starts": learning_starts}
+    metrics = {"learner": SAC_KIND if algorithm == "sac" else algorithm, "chunks": chunks,
+               "learning_starts": model.learning_starts}
     return model, sac_checkpoint(model, task, config, budget), metrics
 
 

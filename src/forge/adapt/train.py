@@ -12,7 +12,8 @@ import torch
 
 from forge.adapt.candidate import LEARNERS, SF_LEARNER, CandidateResult
 from forge.adapt.checkpoint import Checkpoint
-from forge.adapt.config import AdaptConfig, resolve_device
+from forge.adapt.config import AdaptConfig
+from forge.device import resolve_device
 from forge.adapt.reward_env import CandidateReward
 from forge.errors import ForgeError
 from forge.tasks import TaskSpec, evaluate

@@ -27,7 +27,7 @@ def register(app: typer.Typer) -> None:
         """Fitness of a saved policy with deterministic actions; optionally a rollout video."""
 
         def run() -> None:
-            from forge.adapt.config import resolve_device
+            from forge.device import resolve_device
             from forge.adapt.policy import policy_from_any
             from forge.tasks import evaluate, get_task
 
@@ -63,7 +63,7 @@ def register(app: typer.Typer) -> None:
         """Record episodes of a trained policy, with every reward input, as expert data for pretraining."""
 
         def run() -> None:
-            from forge.adapt.config import resolve_device
+            from forge.device import resolve_device
             from forge.adapt.policy import policy_from_any
             from forge.prior import collect_episodes
             from forge.tasks import get_task

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 import yaml
 
 from forge.errors import ConfigError
-from forge.fields import check_field_types, require
+from forge.fields import check_field_types, parse_assignment, require, scalar
 from forge.evolution.methods import DEFAULT_METHOD, get_method
 
 from forge.execution.jobs import DEFAULT_TRAINER
@@ -307,18 +307,8 @@ def set_key(tree: dict[str, Any], key: str, value: Any) -> None:
 
 
 def parse_overrides(items: list[str] | tuple[str, ...]) -> list[tuple[str, Any]]:
-    """``key=value`` strings to (key, value); values are parsed as YAML scalars (``3``, ``1e-4``, ``true``)."""
-    out = []
-    for item in items:
-        if "=" not in item:
-            raise ConfigError(f"--set expects key=value, got {item!r}")
-        key, raw = item.split("=", 1)
-        try:
-            value = yaml.safe_load(raw) if raw.strip() else ""
-        except yaml.YAMLError:
-            value = raw
-        out.append((key.strip(), value))
-    return out
+    """``key=value`` strings to (key, value) (:func:`forge.fields.parse_assignment`)."""
+    return [parse_assignment(item) for item in items]
 
 
 def read_yaml_mapping(path: str | Path, what: str = "config file", holds: str = "settings") -> dict[str, Any]:
@@ -341,9 +331,9 @@ def load_config_file(path: str | Path) -> dict[str, Any]:
     for k, v in data.items():
         if isinstance(v, dict) and k in ("evolution", "executor", "adapt", "llm", "task_options", "trainer_options"):
             for k2, v2 in v.items():
-                set_key(tree, f"{k}.{k2}", v2)
+                set_key(tree, f"{k}.{k2}", scalar(v2))
         else:
-            set_key(tree, str(k), v)
+            set_key(tree, str(k), scalar(v))
     return tree
 
 

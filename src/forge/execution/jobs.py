@@ -71,13 +71,6 @@ def resolve_callable(spec: str | Callable[..., Any]) -> Callable[..., Any]:
         raise ConfigError(f"cannot import trainer {spec!r} ({exc}); check the trainer setting") from None
 
 
-def default_device() -> str:
-    try:
-        import torch
-
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    except ImportError:  # pragma: no cover - torch is a dependency
-        return "cpu"
 
 
 def load_prior(prior_dir: str, device: str) -> Any:

@@ -17,12 +17,12 @@ import time
 from typing import Any, Callable
 
 from forge.adapt.candidate import CandidateResult
+from forge.device import default_device
 from forge.execution.base import EventCallback, Jobs, ResultCallback, as_stream
 from forge.execution.jobs import (
     DEFAULT_TRAINER,
     CandidateJob,
     Trainer,
-    default_device,
     load_prior,
     payload_to_result,
     run_job,

@@ -9,10 +9,11 @@ resolved config is written into the prior directory so a prior always says how i
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 from forge.errors import ConfigError
+from forge.fields import check_field_types, parse_assignment
 
 BUFFER_VARIANTS = ("rnd", "expert", "rnd+expert")
 
@@ -23,8 +24,12 @@ def changed_settings(saved: Mapping[str, Any], current: Mapping[str, Any]) -> li
     return sorted(k for k in saved.keys() | current.keys() if saved.get(k) != current.get(k))
 
 
-BEFORE_KEYS_EXISTED: dict[str, Any] = {"explore_episode_steps": 0, "explore_truncate_stuck": 0, "phi_bound_targets": 0}
+BEFORE_KEYS_EXISTED: dict[str, Any] = {"explore_episode_steps": 0, "explore_truncate_stuck": 0, "phi_bound_targets": 0,
+                                        "phi_loss": "mse"}
 """How a prior was made before these settings were recorded (its directory lacks them)."""
+
+RETIRED_KEYS = frozenset({"extra"})
+"""Keys older prior configs hold that no setting reads any more (ignored when read back)."""
 
 EXPLORER_KEYS = ("seed", "seed_steps", "obs_clip", "noise_std", "noise_clip", "actor_update_every")
 """Besides the ``explore_*`` and ``rnd_*`` settings, those the exploration reads (the TD3 explorer
@@ -59,6 +64,7 @@ class PriorConfig:
     geom_p: float = 0.99
     phi_mean_momentum: float = 0.005  # EMA rate of the feature mean mu (frozen at the end)
     phi_bound_targets: int = 1  # 1: clip bootstrapped values at -1/(1-gamma), the least a value can be; 0: do not
+    phi_loss: str = "mse"  # mse (expectile regression) or huber (errors beyond one step pull linearly)
 
     # --- successor features / actor
     lr: float = 3e-4
@@ -92,7 +98,9 @@ class PriorConfig:
     # --- expert data
     expert_episodes: int = 100
 
-    extra: Mapping[str, Any] = field(default_factory=dict)
+    def __post_init__(self) -> None:
+        check_field_types(self)
+        self.validate()
 
     @classmethod
     def from_preset(cls, name: str, **overrides: Any) -> "PriorConfig":
@@ -102,29 +110,24 @@ class PriorConfig:
         return cls(preset=name, **PRESETS[name]).replace(**overrides)
 
     def replace(self, **overrides: Any) -> "PriorConfig":
+        """These settings with ``overrides``; an unknown name, a wrong type or a value out of range is a
+        :class:`ConfigError` naming the setting (the new config validates when it is made)."""
         names = {f.name for f in dataclasses.fields(self)}
         bad = sorted(set(overrides) - names)
         if bad:
             raise ConfigError(f"unknown prior setting(s) {', '.join(bad)}; valid settings are {', '.join(sorted(names))}")
-        cfg = dataclasses.replace(self, **overrides)
-        cfg.validate()
-        return cfg
+        return dataclasses.replace(self, **overrides)
 
     def with_strings(self, assignments: list[str] | tuple[str, ...]) -> "PriorConfig":
-        """Apply ``key=value`` strings (the CLI's ``--set``), converting each value to the field's type."""
-        types = {f.name: f.type for f in dataclasses.fields(self)}
+        """Apply ``key=value`` strings (the CLI's ``--set``, read as every config's are:
+        :func:`forge.fields.parse_assignment`); a whole number given for a float setting is stored as a float."""
+        floats = {f.name for f in dataclasses.fields(self) if str(f.type) == "float"}
         overrides: dict[str, Any] = {}
         for item in assignments:
-            if "=" not in item:
-                raise ConfigError(f"--set expects key=value, got {item!r}")
-            key, raw = (s.strip() for s in item.split("=", 1))
-            if key not in types or key == "extra":
-                raise ConfigError(f"unknown prior setting {key!r}; valid settings are {', '.join(sorted(types))}")
-            kind = str(types[key])
-            try:
-                overrides[key] = int(raw) if kind == "int" else float(raw) if kind == "float" else raw
-            except ValueError:
-                raise ConfigError(f"setting {key} needs a {kind}, got {raw!r}") from None
+            key, value = parse_assignment(item)
+            if key in floats and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            overrides[key] = value
         return self.replace(**overrides)
 
     def validate(self) -> None:
@@ -139,6 +142,8 @@ class PriorConfig:
             raise ConfigError(f"gamma must lie strictly between 0 and 1, got {self.gamma}")
         if self.explore_steps < 0 or self.train_steps < 0 or self.explore_episode_steps < 0:
             raise ConfigError("explore_steps, train_steps and explore_episode_steps must be >= 0")
+        if self.phi_loss not in ("mse", "huber"):
+            raise ConfigError(f"phi_loss must be mse or huber, got {self.phi_loss!r}")
         if self.phi_bound_targets not in (0, 1):
             raise ConfigError(f"phi_bound_targets must be 0 or 1, got {self.phi_bound_targets}")
         if self.explore_truncate_stuck not in (0, 1):
@@ -147,25 +152,24 @@ class PriorConfig:
             raise ConfigError(f"device must be auto, cpu or cuda[:N], got {self.device!r}")
 
     def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["extra"] = dict(self.extra)
-        return d
+        return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "PriorConfig":
         """The config a prior directory recorded; settings added since it was written take the value
-        that describes how it was made (:data:`BEFORE_KEYS_EXISTED`), not today's default."""
+        that describes how it was made (:data:`BEFORE_KEYS_EXISTED`), not today's default. A key this
+        FORGE does not know (and never had) is refused: the prior was made by something else."""
         names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names - RETIRED_KEYS)
+        if unknown:
+            raise ConfigError(f"unknown prior setting(s) {', '.join(unknown)} in a stored prior config; it was not "
+                              "written by this FORGE")
         return cls(**{k: v for k, v in {**BEFORE_KEYS_EXISTED, **data}.items() if k in names})
 
     def resolved_device(self) -> str:
-        import torch
+        from forge.device import resolve_device
 
-        if self.device == "auto":
-            return "cuda" if torch.cuda.is_available() else "cpu"
-        if self.device.startswith("cuda") and not torch.cuda.is_available():
-            raise ConfigError(f"device {self.device!r} was asked for but CUDA is not available; use --set device=cpu")
-        return self.device
+        return resolve_device(self.device)
 
 
 PRESETS: dict[str, dict[str, Any]] = {

@@ -22,8 +22,11 @@ import torch
 from forge.prior.networks import FeatureNet, make_adam, polyak
 
 
-def expectile_loss(adv: torch.Tensor, diff: torch.Tensor, expectile: float) -> torch.Tensor:
+def expectile_loss(adv: torch.Tensor, diff: torch.Tensor, expectile: float, kind: str = "mse") -> torch.Tensor:
     weight = torch.where(adv >= 0, expectile, 1.0 - expectile)
+    if kind == "huber":  # the squared error within one step of distance, growing linearly beyond it
+        a = diff.abs()
+        return (weight * torch.where(a < 1.0, diff.pow(2), 2.0 * a - 1.0)).mean()
     return (weight * diff.pow(2)).mean()
 
 
@@ -31,11 +34,14 @@ class HILP(torch.nn.Module):
     """The φ pair, its targets, the optimiser and the running feature mean μ."""
 
     def __init__(self, obs_dim: int, feature_dim: int, hidden: int, lr: float, tau: float, gamma: float,
-                 expectile: float, mean_momentum: float, bound_targets: bool = True):
+                 expectile: float, mean_momentum: float, bound_targets: bool = True, loss: str = "mse"):
         super().__init__()
         self.value_floor = -1.0 / (1.0 - gamma)
         """The least value a state-goal pair can have: -1 per step, for ever."""
         self.bound_targets = bound_targets
+        self.loss = loss
+        """``mse`` (expectile regression) or ``huber`` (expectile-weighted Huber: a TD error beyond one
+        step of distance pulls linearly, so a few large errors cannot dominate the features)."""
         self.phi = FeatureNet(obs_dim, feature_dim, hidden, n_nets=2)
         self.phi_target = copy.deepcopy(self.phi).requires_grad_(False)
         self.opt = make_adam(self.phi.parameters(), lr)
@@ -72,7 +78,7 @@ class HILP(torch.nn.Module):
             q_k = reward + self.gamma * mask * next_v  # (2, B)
         cur = self.phi(torch.cat([obs, goals], 0))
         v = self.value(cur[:, :b], cur[:, b:])  # (2, B)
-        loss = expectile_loss(adv.unsqueeze(0).expand_as(v), q_k - v, self.expectile) * 2.0
+        loss = expectile_loss(adv.unsqueeze(0).expand_as(v), q_k - v, self.expectile, self.loss) * 2.0
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         self.opt.step()

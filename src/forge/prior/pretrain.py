@@ -87,7 +87,7 @@ class PriorTrainer:
         with torch.random.fork_rng(devices=[]):  # seeded init without touching the caller's RNG
             torch.manual_seed(c.seed)
             self.hilp = HILP(buffer.obs_dim, d, c.phi_hidden_dim, c.phi_lr, c.phi_tau, c.gamma, c.expectile,
-                             c.phi_mean_momentum, bound_targets=bool(c.phi_bound_targets)).to(device)
+                             c.phi_mean_momentum, bound_targets=bool(c.phi_bound_targets), loss=c.phi_loss).to(device)
             self.agent = SFAgent(buffer.obs_dim, buffer.act_dim, d, c.hidden_dim, c.lr, c.sf_tau, c.gamma, c.noise_std,
                                  c.noise_clip, c.actor_update_every, c.bc_alpha).to(device)
         self.hilp.set_normaliser(loc, scale)

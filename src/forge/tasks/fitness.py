@@ -82,3 +82,16 @@ def first_success_step(hinge_angle: np.ndarray, threshold: float = DOOR_OPEN_RAD
     """The 1-based step at which the door hinge first reaches ``threshold`` radians, or None."""
     hits = np.flatnonzero(np.asarray(hinge_angle, dtype=np.float64).reshape(-1) >= threshold)
     return int(hits[0]) + 1 if hits.size else None
+
+
+def distance_travelled(signals: dict[str, np.ndarray]) -> float:
+    """Metres the body moved along x from the first step of an episode to its last, over the whole
+    horizon: a policy that dives forward and falls keeps only the distance it made, so unlike a mean
+    velocity over the steps taken, a short life cannot score high. Needs the per-step signal
+    ``x_position`` (:data:`X_POSITION_SIGNAL` reads it from MuJoCo locomotion envs' ``info``)."""
+    x = np.asarray(signals["x_position"], dtype=np.float64)
+    return float(x[-1] - x[0]) if len(x) else 0.0
+
+
+X_POSITION_SIGNAL = {"x_position": lambda env, obs, action, info: float(info["x_position"])}
+"""The ``signals`` of :func:`forge.tasks.gym_task` that :func:`distance_travelled` reads."""
