@@ -57,6 +57,7 @@ class Cell:
     task: str = TASK
     reward_file: str = ""  # a reward program file; empty: the task's starter named ``reward``
     task_files: tuple[str, ...] = ()
+    task_options: tuple[tuple[str, Any], ...] = ()  # e.g. (("fitness_horizon", "full"),)
 
     def key(self) -> str:
         return json.dumps(asdict(self), sort_keys=True)  # tuples are written as JSON lists
@@ -114,7 +115,7 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
     torch.set_num_threads(1)
     for path in cell.task_files:
         load_task_file(path)
-    task = get_task(cell.task)
+    task = get_task(cell.task, **dict(cell.task_options))
     source = Path(cell.reward_file).read_text() if cell.reward_file else (task.starter_dir / f"{cell.reward}.py").read_text()
     reward = CandidateReward(task, RewardProgram.from_source(source, task))
     marks = sorted(set(cell.checkpoints))
@@ -219,6 +220,8 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default=TASK, help="task name (built in, or registered by --task-file)")
     parser.add_argument("--task-file", dest="task_files", action="append", default=[], help="file that registers tasks")
+    parser.add_argument("--task-option", dest="task_options", action="append", default=[], metavar="KEY=VALUE",
+                        help="option of a built-in task, e.g. fitness_horizon=full")
     parser.add_argument("--prior", default=None, help="prior directory (default: the shipped quickstart prior)")
     parser.add_argument("--starts", nargs="+", choices=STARTS, default=list(STARTS))
     parser.add_argument("--rewards", nargs="+", default=None, help="starter names of the task (cheetah-run: "
@@ -258,7 +261,8 @@ def main(argv: list[str] | None = None) -> None:
             for seed in args.seeds:
                 fine = start not in SCRATCH
                 cells.append(Cell(reward, start, seed, prior if fine else "", ((0,) + marks) if fine else marks,
-                                  args.eval_episodes, overrides if fine else (), args.task, reward_file, task_files))
+                                  args.eval_episodes, overrides if fine else (), args.task, reward_file, task_files,
+                                  parse_overrides(args.task_options)))
     out = Path(args.out)
     done = {row["key"] for row in read_results(out)}
     todo = [c for c in cells if c.key() not in done]

@@ -10,7 +10,7 @@ under the shadow with the quantity itself shows where the features can be gamed.
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
 import gymnasium as gym
 import numpy as np
@@ -18,6 +18,9 @@ import torch
 
 from forge.adapt.skill import fit_skill
 from forge.errors import ForgeError
+
+if TYPE_CHECKING:  # signatures only: the prior package imports torch and gymnasium
+    from forge.prior.artifact import SkillPrior
 
 
 class LinearFeatureReward:
@@ -29,14 +32,14 @@ class LinearFeatureReward:
 
     input_keys: tuple[str, ...] = ("observation",)
 
-    def __init__(self, prior: Any, weights: torch.Tensor):
+    def __init__(self, prior: "SkillPrior", weights: torch.Tensor):
         self.prior = prior
         self.weights = torch.as_tensor(weights, dtype=torch.float32, device=prior.device).reshape(-1)
         if self.weights.shape[0] != prior.feature_dim:
             raise ForgeError(f"weights have {self.weights.shape[0]} entries but the prior has {prior.feature_dim} features")
 
     @classmethod
-    def shadow_of(cls, prior: Any, values: np.ndarray, ridge: float = 1e-6) -> tuple["LinearFeatureReward", float]:
+    def shadow_of(cls, prior: "SkillPrior", values: np.ndarray, ridge: float = 1e-6) -> tuple["LinearFeatureReward", float]:
         """The least-squares linear stand-in for ``values`` (one per buffer row, on the post-step
         state) and the fit's R²: how much of the quantity the features can express."""
         values = np.asarray(values, dtype=np.float32).reshape(-1)

@@ -18,7 +18,7 @@ import copy
 import time
 from enum import IntEnum
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 import torch
@@ -33,6 +33,9 @@ from forge.prior.networks import (
     actor_only_step, make_adam, polyak_params, sf_td_targets, smoothed_target_action,
 )
 from forge.tasks import TaskSpec
+
+if TYPE_CHECKING:  # signatures only: the prior package imports torch and gymnasium
+    from forge.prior.artifact import SkillPrior
 
 @dataclass
 class OfflineData:
@@ -58,7 +61,7 @@ class FineTuneResult:
 
 
 def relabel_prior(
-    prior: Any, reward: CandidateReward, size: int, seed: int, device: str, scale: "ActionScale"
+    prior: "SkillPrior", reward: CandidateReward, size: int, seed: int, device: str, scale: "ActionScale"
 ) -> OfflineData:
     """Relabel ``size`` random transitions of the prior buffer (all usable ones if there are fewer).
 
@@ -127,7 +130,7 @@ class SFFineTuner:
 
     def __init__(
         self,
-        prior: Any,
+        prior: "SkillPrior",
         task: TaskSpec,
         reward: CandidateReward,
         config: AdaptConfig,

@@ -6,7 +6,7 @@ from __future__ import annotations
 import logging
 import time
 import traceback
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Callable
 
 import torch
 
@@ -17,6 +17,9 @@ from forge.device import resolve_device
 from forge.adapt.reward_env import CandidateReward
 from forge.errors import ForgeError
 from forge.tasks import TaskSpec, evaluate
+
+if TYPE_CHECKING:  # signatures only: the prior package imports torch and gymnasium
+    from forge.prior.artifact import SkillPrior
 
 log = logging.getLogger(__name__)
 
@@ -34,7 +37,7 @@ def train_candidate(
     config: AdaptConfig,
     *,
     learner: str = SF_LEARNER,
-    prior: Any = None,
+    prior: "SkillPrior | None" = None,
     seed: int = 0,
     progress: Callable[[int], None] | None = None,
 ) -> CandidateResult:

@@ -150,7 +150,6 @@ class Evolution:
             "generation": 0,
             "database": dbf.empty_database(n_islands(self.evo, self.method)).to_dict(),
             "plans": None,
-            "finished": [],
             "wall_time_s": 0.0,
             "rng": {"seed": self.evo.seed, "scheme": "SeedSequence(seed, spawn_key=(generation, child))"},
         }
@@ -242,7 +241,8 @@ class Evolution:
         results = {p.id: self.store.read_result(p.id) for p in plans}
         new_db, rows, migration = select(db, plans, results, self.evo, self.method)
         summary = self._summary(g, rows, new_db, migration, time.monotonic() - t_gen)
-        state.update(generation=g + 1, database=new_db.to_dict(), plans=None, finished=[])
+        state.update(generation=g + 1, database=new_db.to_dict(), plans=None)
+        state.pop("finished", None)  # written by earlier versions, read by none
         return summary
 
     def _train(self, state: dict[str, Any], todo: Sequence[ChildPlan], db: dbf.Database,
@@ -278,7 +278,6 @@ class Evolution:
         """This generation's plans: drawn and saved on first entry, read back on a resume."""
         if state.get("plans") is None:
             state["plans"] = [p.to_dict() for p in plan_generation(db, g, self.evo, self.method)]
-            state["finished"] = []
             self._save_state(state)
         return [ChildPlan.from_dict(p) for p in state["plans"]]
 
@@ -331,7 +330,6 @@ class Evolution:
         self.store.write_result(ident, result)
         tensorboard_log.write_candidate(self.store.root, ident, result.metrics,
                                     None if result.error else result.fitness, result.env_steps)
-        state.setdefault("finished", []).append(ident)
         self._save_state(state)
         self.observer.candidate_done(ident, result)
 

@@ -17,12 +17,15 @@ import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 from forge.adapt.candidate import CandidateResult
 from forge.adapt.checkpoint import Checkpoint
 from forge.errors import ConfigError
 from forge.io import atomic_write_text
+
+if TYPE_CHECKING:  # signatures only: the prior package imports torch and gymnasium
+    from forge.prior.artifact import SkillPrior
 
 DEFAULT_TRAINER = "forge.adapt:train_candidate"
 
@@ -134,7 +137,7 @@ def _ensure_task_files(files: Sequence[tuple[str, str]]) -> None:
 def run_job(
     job: CandidateJob,
     trainer: str | Trainer,
-    prior: Any,
+    prior: "SkillPrior",
     progress: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
     """Train one candidate in this process and return its payload; any exception becomes a failure.

@@ -11,13 +11,16 @@ from __future__ import annotations
 import logging
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from forge.adapt.candidate import CandidateResult
 from forge.errors import ForgeError
 from forge.execution.base import EventCallback, Jobs, ResultCallback, as_stream
 from forge.execution.jobs import DEFAULT_TRAINER, CandidateJob, Trainer, load_prior, payload_to_result, run_job, set_threads
 from forge.stopping import sigterm_kept
+
+if TYPE_CHECKING:  # signatures only: the prior package imports torch and gymnasium
+    from forge.prior.artifact import SkillPrior
 
 log = logging.getLogger(__name__)
 
@@ -76,7 +79,7 @@ def _refuse_unreachable(address: str | None, timeout_s: float = 5.0) -> None:
             "`ray start --head` or check --ray-address") from None
 
 
-def _task_body(job: CandidateJob, trainer: str | Trainer, prior: Any, events: Any, threads: int | None) -> dict[str, Any]:
+def _task_body(job: CandidateJob, trainer: str | Trainer, prior: "SkillPrior", events: Any, threads: int | None) -> dict[str, Any]:
     """Runs inside a Ray worker: set threads from the resources this task holds, then train."""
     import ray
 

@@ -14,7 +14,7 @@ import multiprocessing as mp
 import os
 import signal
 import time
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from forge.adapt.candidate import CandidateResult
 from forge.device import default_device
@@ -29,6 +29,9 @@ from forge.execution.jobs import (
     set_threads,
 )
 from forge.stopping import ignore_stop_signals
+
+if TYPE_CHECKING:  # signatures only: the prior package imports torch and gymnasium
+    from forge.prior.artifact import SkillPrior
 
 log = logging.getLogger(__name__)
 PriorLoader = Callable[[str, str], Any]
@@ -55,7 +58,7 @@ def _worker_main(conn: Any, trainer: str | Trainer, prior_dir: str | None, devic
     ignore_stop_signals()  # Ctrl-C and SIGTERM belong to the driver, which stops us cleanly
     set_threads(threads)
     dev = device or default_device()
-    prior: Any = None
+    prior: "SkillPrior | None" = None
     while True:
         try:
             job = conn.recv()

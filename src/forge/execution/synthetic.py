@@ -15,13 +15,16 @@ import os
 import re
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
 
 from forge.adapt.candidate import CandidateResult
 from forge.adapt.checkpoint import Checkpoint
 from forge.designers.base import Proposal
+
+if TYPE_CHECKING:  # signatures only: the prior package imports torch and gymnasium
+    from forge.prior.artifact import SkillPrior
 
 TRAINER = "forge.execution.synthetic:train"
 _W = re.compile(r"W\s*=\s*([-+0-9.eE]+)")
@@ -84,7 +87,7 @@ def train(
     config: Any,
     *,
     learner: str = "forge-sf",
-    prior: Any = None,
+    prior: "SkillPrior | None" = None,
     seed: int = 0,
     progress: Callable[[int], None] | None = None,
 ) -> CandidateResult:
