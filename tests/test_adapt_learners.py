@@ -10,10 +10,8 @@ import pytest
 import torch
 
 from forge.adapt import AdaptConfig, Checkpoint, train_candidate
-from forge.adapt.bench import untrained_prior
 from forge.adapt.policy import load_policy
 from forge.errors import ForgeError
-from forge.tasks import get_task
 
 FORWARD = """
 import numpy as np
@@ -33,13 +31,13 @@ def compute_reward(observation):
 
 
 @pytest.fixture(scope="module")
-def task():
-    return get_task("cheetah-run")
+def task(cheetah):
+    return cheetah
 
 
 @pytest.fixture(scope="module")
-def prior(task):
-    return untrained_prior(task, hidden=64, feature_dim=8, rows=2000)
+def prior(tiny_prior):
+    return tiny_prior
 
 
 def _cfg(**kw):

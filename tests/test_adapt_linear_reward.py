@@ -14,15 +14,13 @@ from forge.adapt import AdaptConfig
 from forge.adapt.feature_reward import LinearFeatureReward
 from forge.adapt.finetune import SFFineTuner, starting_point
 from forge.errors import ConfigError, ForgeError
-from forge.prior import SkillPrior
-from forge.quickstart import packaged_prior
 from forge.tasks import get_task
 from forge.tasks.rollout import rollout
 
 
 @pytest.fixture(scope="module")
-def prior():
-    return SkillPrior.load(packaged_prior())
+def prior(shipped_prior):
+    return shipped_prior
 
 
 def mean_linear_reward(task, policy, reward: LinearFeatureReward) -> float:

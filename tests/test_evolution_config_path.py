@@ -5,7 +5,6 @@ designer keeps a generation's requests in flight at once while finished proposal
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -18,6 +17,7 @@ from forge.execution.synthetic import TRAINER
 from forge.quickstart import QuickstartSettings, quickstart_config
 
 from fake_llm import FakeChatServer
+from helpers import StreamingRecorder
 from test_import_order import module_imports
 
 
@@ -91,26 +91,6 @@ def test_contradicting_options_are_refused(tmp_path):
     ray = build_run_config(task="cheetah-run", designer="synthetic", ray_address="127.0.0.1:1",
                            overrides=["trainer=" + TRAINER])
     assert ray.executor.kind == "ray"
-
-
-class StreamingRecorder:
-    """Runs the synthetic trainer in this process, taking each job as the loop queues it, and notes
-    when each one started."""
-
-    name = "recorder"
-
-    def __init__(self) -> None:
-        self.starts: dict[str, float] = {}
-
-    def run(self, jobs, on_result, on_event=None):
-        from forge.execution.jobs import payload_to_result, run_job
-
-        for job in jobs:
-            self.starts[job.id] = time.monotonic()
-            on_result(job, payload_to_result(run_job(job, TRAINER, None)))
-
-    def close(self):
-        pass
 
 
 def llm_run_config(server: FakeChatServer, population: int = 4):

@@ -14,7 +14,7 @@ from forge.evolution.store import RunStore
 from forge.execution.synthetic import TRAINER
 
 from fake_llm import FakeChatServer
-from test_evolution_loop import InProcessExecutor
+from helpers import InProcessExecutor
 
 POPULATION = 3
 

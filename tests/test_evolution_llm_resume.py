@@ -16,15 +16,12 @@ from forge.evolution.loop import RunInterrupted, run_evolution  # noqa: E402
 from forge.evolution.store import RunStore  # noqa: E402
 from forge.execution.synthetic import TRAINER  # noqa: E402
 
-from fake_llm import FakeChatServer  # noqa: E402
-from test_evolution_loop import InProcessExecutor  # noqa: E402
+from helpers import InProcessExecutor  # noqa: E402
 
 
 @pytest.fixture
-def server():
-    s = FakeChatServer()
-    yield s
-    s.close()
+def server(chat_server):
+    return chat_server
 
 
 def cfg(url: str) -> RunConfig:

@@ -16,20 +16,7 @@ from forge.evolution.methods import get_method
 from forge.evolution.store import RunStore
 from forge.execution.synthetic import TRAINER, SyntheticDesigner
 
-
-class InProcessExecutor:
-    """Runs the synthetic trainer in this process: the loop tests are about the loop, not isolation."""
-
-    name = "inproc"
-
-    def run(self, jobs, on_result, on_event=None):
-        from forge.execution.jobs import payload_to_result, run_job
-
-        for job in jobs:
-            on_result(job, payload_to_result(run_job(job, TRAINER, None)))
-
-    def close(self):
-        pass
+from helpers import InProcessExecutor
 
 
 def config(method="forge-island", generations=3, population=6, islands=2, capacity=4, seed=0, **evo) -> RunConfig:

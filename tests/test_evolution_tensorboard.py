@@ -8,7 +8,6 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from forge.evolution.store import RunStore
 from forge.evolution.tensorboard_log import candidate_scalars, generation_scalars
 
-from test_report_html import make_run
 
 
 def scalars(folder) -> dict[str, list[tuple[int, float]]]:
@@ -17,8 +16,8 @@ def scalars(folder) -> dict[str, list[tuple[int, float]]]:
     return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
 
 
-def test_run_writes_fitness_per_generation_and_per_individual(tmp_path):
-    out = make_run(tmp_path)
+def test_run_writes_fitness_per_generation_and_per_individual(finished_run):
+    out = finished_run
     store = RunStore(out.run_dir)
     tb = out.run_dir / "tensorboard"
     gens = store.read_generations()

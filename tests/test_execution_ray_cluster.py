@@ -19,7 +19,7 @@ from forge.evolution.loop import run_evolution  # noqa: E402
 from forge.evolution.store import RunStore  # noqa: E402
 from forge.execution.synthetic import TRAINER, SyntheticDesigner  # noqa: E402
 
-from test_evolution_loop import InProcessExecutor  # noqa: E402
+from helpers import InProcessExecutor  # noqa: E402
 
 
 def config(address: str | None, kind: str = "ray", work: int = 400) -> RunConfig:

@@ -10,17 +10,15 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-import forge
 from forge.cli import build_app
 
-SHIPPED = Path(forge.__file__).parent / "data" / "priors" / "cheetah-quickstart-v2"
 SYN = ["--set", "trainer=forge.execution.synthetic:train"]
 
 
 @pytest.fixture(scope="module")
-def prior(tmp_path_factory) -> Path:
+def prior(tmp_path_factory, shipped_prior_dir) -> Path:
     out = tmp_path_factory.mktemp("priors") / "cheetah"
-    shutil.copytree(SHIPPED, out)
+    shutil.copytree(shipped_prior_dir, out)
     return out
 
 

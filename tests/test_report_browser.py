@@ -10,7 +10,7 @@ from forge.report import build_report
 from forge.report.experiment_html import build_experiment_report
 from forge.studies import replay
 
-from test_evolution_loop import InProcessExecutor
+from helpers import InProcessExecutor
 
 TINY = ("designer=synthetic", "trainer=forge.execution.synthetic:train", "generations=3", "population=3",
         "islands=2", "capacity=3", "budget=50")
@@ -50,9 +50,7 @@ def test_experiment_and_run_reports_render_in_chromium(tmp_path):
     assert (cell / "fitness.svg").stat().st_size > 1000
 
 
-def test_run_report_writes_svg_beside_png(tmp_path):
-    from test_report_html import make_run
-
-    out = make_run(tmp_path)
+def test_run_report_writes_svg_beside_png(finished_run):
+    out = finished_run
     build_report(out.run_dir)
     assert (out.run_dir / "fitness.svg").read_text().lstrip().startswith("<?xml")

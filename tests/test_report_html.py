@@ -6,19 +6,11 @@ import re
 
 from typer.testing import CliRunner
 
-from forge.evolution.config import EvolutionConfig, RunConfig
-from forge.evolution.loop import run_evolution
 from forge.evolution.store import RunStore
-from forge.execution.synthetic import TRAINER, SyntheticDesigner
+from forge.execution.synthetic import SyntheticDesigner
 from forge.report import build_report, fitness_series
 
-from test_evolution_loop import InProcessExecutor
-
-
-def make_run(tmp_path, designer=None):
-    cfg = RunConfig(task="cheetah-run", designer="synthetic", trainer=TRAINER,
-                    evolution=EvolutionConfig(generations=3, population=5, islands=2, budget=10, seed=2))
-    return run_evolution(cfg, tmp_path / "run", designer=designer or SyntheticDesigner(), executor=InProcessExecutor())
+from helpers import make_run
 
 
 def test_fitness_series_skips_failed_generations_and_carries_best():
@@ -33,8 +25,8 @@ def test_fitness_series_skips_failed_generations_and_carries_best():
     assert s["best"] == [1.0, None, 0.8, 2.0]
 
 
-def test_report_has_plot_table_tree_and_diffs(tmp_path):
-    out = make_run(tmp_path)
+def test_report_has_plot_table_tree_and_diffs(finished_run):
+    out = finished_run
     path = build_report(out.run_dir)
     html = path.read_text()
     assert (out.run_dir / "fitness.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -58,8 +58,9 @@ def test_allowed_constructs(body):
     ],
 )
 def test_allowed_imports(head):
+    """Each import is accepted (no RewardError) and the program's signature is still read."""
     src = head + "\ndef compute_reward(obs):\n    return 0.0, {}\n"
-    validate_source(src, CHEETAH)
+    assert validate_source(src, CHEETAH) == ("obs",)
 
 
 @pytest.mark.parametrize(

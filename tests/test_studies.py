@@ -13,8 +13,7 @@ from forge.execution import synthetic
 from forge.studies import replay, replay_chains, retrain_best, winning_sequence
 from forge.studies.chains import stage_seed
 
-from test_evolution_loop import InProcessExecutor
-from test_report_html import make_run
+from helpers import InProcessExecutor
 
 SEQ = [("g00-c01", "A"), ("g01-c02", "B"), ("g02-c00", "C")]
 
@@ -51,8 +50,8 @@ def _by_hand(stages, seed):
     return fitness
 
 
-def test_replay_trains_the_winning_sequence_and_resumes_stage_by_stage(tmp_path):
-    out = make_run(tmp_path)
+def test_replay_trains_the_winning_sequence_and_resumes_stage_by_stage(finished_run, tmp_path):
+    out = finished_run
     seq = winning_sequence(out.run_dir)
     assert seq[-1][0] == out.best_id and len(seq) >= 2
     budget = RunStore(out.run_dir).read_config()["evolution"]["budget"]
@@ -80,8 +79,8 @@ def test_replay_trains_the_winning_sequence_and_resumes_stage_by_stage(tmp_path)
     assert {"forward", "shuffle"} <= set(more["groups"]) and len(more["groups"]) == 3
 
 
-def test_retrain_best_per_budget(tmp_path):
-    out = make_run(tmp_path)
+def test_retrain_best_per_budget(finished_run):
+    out = finished_run
     summary = retrain_best(out.run_dir, [10, 40], "scratch", [0, 1, 2], executor=InProcessExecutor())
     assert summary["reward"] == out.best_id
     assert set(summary["groups"]) == {"scratch-10", "scratch-40"}

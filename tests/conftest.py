@@ -1,0 +1,59 @@
+"""Fixtures several test files share: the cheetah task, the shipped and a tiny untrained prior, a
+loopback LLM server and a finished synthetic run. Builders and test doubles live in tests/helpers.py."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+import forge
+
+SHIPPED_PRIOR = Path(forge.__file__).parent / "data" / "priors" / "cheetah-quickstart-v2"
+
+
+@pytest.fixture(scope="session")
+def cheetah():
+    """The cheetah-run task spec."""
+    from forge.tasks import get_task
+
+    return get_task("cheetah-run")
+
+
+@pytest.fixture(scope="session")
+def shipped_prior_dir() -> Path:
+    """The quickstart's cheetah prior shipped inside the package (read-only: copy it to damage it)."""
+    return SHIPPED_PRIOR
+
+
+@pytest.fixture(scope="session")
+def shipped_prior(shipped_prior_dir):
+    from forge.prior import SkillPrior
+
+    return SkillPrior.load(shipped_prior_dir)
+
+
+@pytest.fixture(scope="module")
+def tiny_prior(cheetah):
+    """An untrained cheetah prior with small networks and 2,000 buffer rows: fast to fine-tune from."""
+    from forge.adapt.bench import untrained_prior
+
+    return untrained_prior(cheetah, hidden=64, feature_dim=8, rows=2000)
+
+
+@pytest.fixture
+def chat_server():
+    """A loopback OpenAI-compatible chat server (tests/fake_llm.py) that answers with valid rewards."""
+    from fake_llm import FakeChatServer
+
+    server = FakeChatServer()
+    yield server
+    server.close()
+
+
+@pytest.fixture
+def finished_run(tmp_path):
+    """A finished three-generation synthetic run (its outcome; the directory is ``outcome.run_dir``)."""
+    from helpers import make_run
+
+    return make_run(tmp_path)

@@ -1,0 +1,52 @@
+"""Test doubles and builders several test files share (fixtures built on them are in conftest.py).
+
+The executors here run the synthetic trainer in the test's own process: tests of the loop, the
+store, the reports and the studies are about those, not about process isolation, which
+tests/test_execution_serial.py and tests/test_execution_ray.py cover.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from forge.evolution.config import EvolutionConfig, RunConfig
+from forge.evolution.loop import RunOutcome, run_evolution
+from forge.execution.synthetic import TRAINER, SyntheticDesigner
+
+
+class InProcessExecutor:
+    """Runs the synthetic trainer in this process, one job after another, as the loop queues them."""
+
+    name = "inproc"
+
+    def run(self, jobs, on_result, on_event=None):
+        from forge.execution.jobs import payload_to_result, run_job
+
+        for job in jobs:
+            on_result(job, payload_to_result(run_job(job, TRAINER, None)))
+
+    def close(self):
+        pass
+
+
+class StreamingRecorder(InProcessExecutor):
+    """An :class:`InProcessExecutor` that notes when each job started (to see training overlap proposing)."""
+
+    def __init__(self) -> None:
+        self.starts: dict[str, float] = {}
+
+    def run(self, jobs, on_result, on_event=None):
+        def noted():
+            for job in jobs:
+                self.starts[job.id] = time.monotonic()
+                yield job
+
+        super().run(noted(), on_result, on_event)
+
+
+def make_run(tmp_path: Path, designer=None) -> RunOutcome:
+    """A finished three-generation synthetic run in ``tmp_path/run`` (what reports and studies read)."""
+    cfg = RunConfig(task="cheetah-run", designer="synthetic", trainer=TRAINER,
+                    evolution=EvolutionConfig(generations=3, population=5, islands=2, budget=10, seed=2))
+    return run_evolution(cfg, tmp_path / "run", designer=designer or SyntheticDesigner(), executor=InProcessExecutor())
