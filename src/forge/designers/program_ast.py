@@ -172,23 +172,14 @@ def _loads_in(stmts: Sequence[ast.stmt], name: str) -> int:
 
 
 def parse_program(source: str) -> Program:
-    """Split a reward module into the parts the operators edit (see :class:`Program`)."""
-    try:
-        module = parse(source)
-    except SyntaxError as exc:
-        raise ForgeError(f"reward source does not parse: {exc.msg} (line {exc.lineno})") from None
-    funcs = [s for s in module.body if isinstance(s, ast.FunctionDef) and s.name == FUNCTION]
-    if not funcs:
-        raise ForgeError(f"reward source defines no {FUNCTION} function")
-    func = funcs[-1]
-    module_stmts = [s for s in module.body if s is not func and not (isinstance(s, ast.FunctionDef) and s.name == FUNCTION)]
-    module_doc = ast.get_docstring(module, clean=False)
-    if module_doc is not None:
-        module_stmts = module_stmts[1:]
-    body = list(func.body)
-    docstring = None
-    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str):
-        docstring = body.pop(0)
+    """Split a reward module into the parts the operators edit (see :class:`Program`).
+
+    The final ``return total, components`` is taken apart when both halves can be: the components
+    dict (a literal, or a name assigned a literal once and then filled by ``d["k"] = v``), and the
+    total (an expression, or a name assigned once and then grown by ``+=``/``-=``) as signed terms.
+    Anything this does not model leaves the program opaque: its body is kept as written.
+    """
+    module_stmts, func, body, docstring, module_doc = _split_module(source)
     returns = [n for s in body for n in _walk_local(s) if isinstance(n, ast.Return)]
     final = body[-1] if body else None
     well_ended = (
@@ -205,57 +196,9 @@ def parse_program(source: str) -> Program:
     reward_node, comps_node = final.value.elts
     pre = body[:-1]
     params = set(program.params)
-    removed: set[int] = set()
     stored_per = [stored_names([s]) for s in pre]
-
-    # ---- components
-    comps: list[tuple[str, ast.expr]] | None = None
-    comps_name = "components"
-    dict_index: int | None = None
-    if isinstance(comps_node, ast.Dict):
-        comps = _dict_entries(comps_node)
-    elif isinstance(comps_node, ast.Name) and comps_node.id not in params:
-        comps_name = comps_node.id
-        stores = [i for i, names in enumerate(stored_per) if comps_name in names]
-        if len(stores) == 1 and single_name_target(pre[stores[0]]) == comps_name:
-            value = pre[stores[0]].value  # type: ignore[union-attr]
-            entries = _dict_entries(value) if isinstance(value, ast.Dict) else None
-            dict_index = stores[0]
-            extra: list[int] = []
-            for i in range(dict_index + 1, len(pre)):
-                s = pre[i]
-                if (
-                    isinstance(s, ast.Assign) and len(s.targets) == 1 and isinstance(s.targets[0], ast.Subscript)
-                    and isinstance(s.targets[0].value, ast.Name) and s.targets[0].value.id == comps_name
-                    and isinstance(s.targets[0].slice, ast.Constant) and isinstance(s.targets[0].slice.value, str)
-                    and entries is not None
-                ):
-                    entries.append((s.targets[0].slice.value, s.value))
-                    extra.append(i)
-            if entries is not None:
-                comps = entries
-                removed |= {dict_index, *extra}
-    # ---- total
-    terms: list[Term] | None = None
-    reward_name = "reward"
-    total_indices: list[int] = []
-    if isinstance(reward_node, ast.Name) and reward_node.id not in params:
-        reward_name = reward_node.id
-        idx = [i for i, names in enumerate(stored_per) if reward_name in names]
-        if idx and single_name_target(pre[idx[0]]) == reward_name and all(
-            isinstance(pre[i], ast.AugAssign) and isinstance(pre[i].target, ast.Name)  # type: ignore[attr-defined]
-            and isinstance(pre[i].op, (ast.Add, ast.Sub)) for i in idx[1:]  # type: ignore[attr-defined]
-        ):
-            first = pre[idx[0]]
-            found = _split_sum(first.value)  # type: ignore[union-attr]
-            for i in idx[1:]:
-                aug = pre[i]
-                found += _split_sum(aug.value, isinstance(aug.op, ast.Sub))  # type: ignore[attr-defined]
-            others = [s for j, s in enumerate(pre) if j not in idx]
-            if _loads_in(others, reward_name) == 0 and not any(reward_name in _names(t.expr, ast.Load) for t in found):
-                terms, total_indices = found, idx
-    elif not isinstance(reward_node, ast.Name):
-        terms = _split_sum(reward_node)
+    comps, comps_name, dict_index, removed = _components_of(pre, comps_node, params, stored_per)
+    terms, reward_name, total_indices = _total_of(pre, reward_node, params, stored_per)
     if terms is not None and comps is not None and len(terms) == 1 and _is_sum_of_values(terms[0].expr, comps_name):
         terms = [Term(value, False, (key,)) for key, value in comps]
     elif terms is not None and any(comps_name in _names(t.expr, ast.Load) for t in terms):
@@ -287,6 +230,89 @@ def parse_program(source: str) -> Program:
         program.pre = body
         program.terms, program.comps = None, None
     return program
+
+
+def _split_module(source: str) -> tuple[list[ast.stmt], ast.FunctionDef, list[ast.stmt], ast.stmt | None, str | None]:
+    """(module statements other than the reward function and the module docstring, the last
+    ``compute_reward``, its body without its docstring, that docstring statement, the module docstring)."""
+    try:
+        module = parse(source)
+    except SyntaxError as exc:
+        raise ForgeError(f"reward source does not parse: {exc.msg} (line {exc.lineno})") from None
+    funcs = [s for s in module.body if isinstance(s, ast.FunctionDef) and s.name == FUNCTION]
+    if not funcs:
+        raise ForgeError(f"reward source defines no {FUNCTION} function")
+    func = funcs[-1]
+    module_stmts = [s for s in module.body if s is not func and not (isinstance(s, ast.FunctionDef) and s.name == FUNCTION)]
+    module_doc = ast.get_docstring(module, clean=False)
+    if module_doc is not None:
+        module_stmts = module_stmts[1:]
+    body = list(func.body)
+    docstring = None
+    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str):
+        docstring = body.pop(0)
+    return module_stmts, func, body, docstring, module_doc
+
+
+def _components_of(pre: list[ast.stmt], comps_node: ast.expr, params: set[str], stored_per: list[set[str]]
+                   ) -> tuple[list[tuple[str, ast.expr]] | None, str, int | None, set[int]]:
+    """The returned components as (key, expression) entries, the dict's name, the index of the
+    statement that assigns it (None for a literal in the return) and the statements that build it."""
+    comps: list[tuple[str, ast.expr]] | None = None
+    comps_name = "components"
+    dict_index: int | None = None
+    removed: set[int] = set()
+    if isinstance(comps_node, ast.Dict):
+        comps = _dict_entries(comps_node)
+    elif isinstance(comps_node, ast.Name) and comps_node.id not in params:
+        comps_name = comps_node.id
+        stores = [i for i, names in enumerate(stored_per) if comps_name in names]
+        if len(stores) == 1 and single_name_target(pre[stores[0]]) == comps_name:
+            value = pre[stores[0]].value  # type: ignore[union-attr]
+            entries = _dict_entries(value) if isinstance(value, ast.Dict) else None
+            dict_index = stores[0]
+            extra: list[int] = []
+            for i in range(dict_index + 1, len(pre)):
+                s = pre[i]
+                if (
+                    isinstance(s, ast.Assign) and len(s.targets) == 1 and isinstance(s.targets[0], ast.Subscript)
+                    and isinstance(s.targets[0].value, ast.Name) and s.targets[0].value.id == comps_name
+                    and isinstance(s.targets[0].slice, ast.Constant) and isinstance(s.targets[0].slice.value, str)
+                    and entries is not None
+                ):
+                    entries.append((s.targets[0].slice.value, s.value))
+                    extra.append(i)
+            if entries is not None:
+                comps = entries
+                removed |= {dict_index, *extra}
+    return comps, comps_name, dict_index, removed
+
+
+def _total_of(pre: list[ast.stmt], reward_node: ast.expr, params: set[str], stored_per: list[set[str]]
+              ) -> tuple[list[Term] | None, str, list[int]]:
+    """The returned total as signed terms (None when it is not a sum we can take apart), its name and
+    the statements that assign and grow it."""
+    terms: list[Term] | None = None
+    reward_name = "reward"
+    total_indices: list[int] = []
+    if isinstance(reward_node, ast.Name) and reward_node.id not in params:
+        reward_name = reward_node.id
+        idx = [i for i, names in enumerate(stored_per) if reward_name in names]
+        if idx and single_name_target(pre[idx[0]]) == reward_name and all(
+            isinstance(pre[i], ast.AugAssign) and isinstance(pre[i].target, ast.Name)  # type: ignore[attr-defined]
+            and isinstance(pre[i].op, (ast.Add, ast.Sub)) for i in idx[1:]  # type: ignore[attr-defined]
+        ):
+            first = pre[idx[0]]
+            found = _split_sum(first.value)  # type: ignore[union-attr]
+            for i in idx[1:]:
+                aug = pre[i]
+                found += _split_sum(aug.value, isinstance(aug.op, ast.Sub))  # type: ignore[attr-defined]
+            others = [s for j, s in enumerate(pre) if j not in idx]
+            if _loads_in(others, reward_name) == 0 and not any(reward_name in _names(t.expr, ast.Load) for t in found):
+                terms, total_indices = found, idx
+    elif not isinstance(reward_node, ast.Name):
+        terms = _split_sum(reward_node)
+    return terms, reward_name, total_indices
 
 
 def _not_reassigned(pre: list[ast.stmt], start: int, exprs: Sequence[ast.expr], moved: set[int]) -> bool:

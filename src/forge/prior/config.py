@@ -64,7 +64,7 @@ class PriorConfig:
     geom_p: float = 0.99
     phi_mean_momentum: float = 0.005  # EMA rate of the feature mean mu (frozen at the end)
     phi_bound_targets: int = 1  # 1: clip bootstrapped values at -1/(1-gamma), the least a value can be; 0: do not
-    phi_loss: str = "mse"  # mse (expectile regression) or huber (errors beyond one step pull linearly)
+    phi_loss: str = "huber"  # huber (errors beyond one step of distance pull linearly) or mse (plain expectile regression)
 
     # --- successor features / actor
     lr: float = 3e-4
