@@ -276,12 +276,14 @@ def main(argv: list[str] | None = None) -> None:
 def _run(todo: list[Cell], out: Path, workers: int) -> None:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+    from forge.stopping import die_with_parent  # a killed study takes its workers with it
+
     total = sum(max(c.checkpoints) for c in todo)
     ctx = get_context("spawn")
     progress_queue = ctx.Manager().Queue()
     with Progress(TextColumn("[bold]cells {task.fields[cells]}"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("env steps"), TimeRemainingColumn()) as bar, \
-            ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx) as pool:
+            ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx, initializer=die_with_parent) as pool:
         task = bar.add_task("steps", total=total, cells=f"0/{len(todo)}")
         futures = {pool.submit(run_cell, c, progress_queue): c for c in todo}
         finished = 0

@@ -152,3 +152,67 @@ def test_a_task_file_cannot_replace_a_built_in_task(tmp_path):
     res = CliRunner().invoke(build_app(), ["--task-file", str(f), "tasks"])
     text = "".join(res.output.split())
     assert res.exit_code == 2 and "isabuilt-intaskandcannotbereplaced" in text, res.output
+
+
+@pytest.mark.parametrize("damage", ["state.json", "config.json", "result.json"])
+def test_resume_and_report_name_a_damaged_run_file(finished_run, damage):
+    run = finished_run.run_dir
+    target = run / damage if damage != "result.json" else next((run / "individuals").iterdir()) / "result.json"
+    target.write_text(target.read_text()[: len(target.read_text()) // 2])  # cut short, as a crash mid-write would
+    for args in (["resume", str(run)], ["report", str(run)]):
+        res = CliRunner().invoke(build_app(), args)
+        text = "".join(res.output.split())
+        if damage == "state.json" and args[0] == "report":
+            continue  # the report does not read the state
+        assert res.exit_code == 2 and "Traceback" not in res.output, (args, res.output)
+        assert "isdamaged" in text and damage in text, (args, res.output)
+
+
+def test_resume_names_a_damaged_parent_checkpoint(tmp_path):
+    """A run stopped in generation 1 whose parent checkpoint was then damaged: resume says which."""
+    from forge.evolution import build_run_config
+    from forge.evolution.loop import RunInterrupted, run_evolution
+    from forge.execution.synthetic import SyntheticDesigner
+
+    from helpers import InProcessExecutor
+
+    class StopInGenerationOne(InProcessExecutor):
+        def run(self, jobs, on_result, on_event=None):
+            for job in jobs:
+                if job.id.startswith("g01"):
+                    raise KeyboardInterrupt
+                super().run([job], on_result, on_event)
+
+    cfg = build_run_config(task="cheetah-run", designer="synthetic", generations=2, population=2, islands=1,
+                           budget=10, overrides=SYN[1:])
+    run = tmp_path / "run"
+    with pytest.raises(RunInterrupted):
+        run_evolution(cfg, run, designer=SyntheticDesigner(), executor=StopInGenerationOne())
+    for ck in (run / "individuals").glob("g00-*/checkpoint/*.safetensors"):
+        ck.write_bytes(b"garbage")
+    res = CliRunner().invoke(build_app(), ["resume", str(run)])
+    text = "".join(res.output.split())
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+    assert "thecheckpointofg00-" in text and "isdamaged" in text
+
+
+def test_coverage_names_a_damaged_prior(prior, tmp_path):
+    for how, needle in (("manifest", "manifest.jsonisdamaged"), ("buffer", "observations.npyisdamaged")):
+        bad = damaged(prior, tmp_path, how)
+        res = CliRunner().invoke(build_app(), ["coverage", str(bad)])
+        text = "".join(res.output.split())
+        assert res.exit_code == 2 and needle in text and "Traceback" not in res.output, res.output
+
+
+def test_a_user_task_registered_twice_says_so(caplog):
+    import logging
+
+    from forge.tasks import gym_task, unregister
+
+    try:
+        with caplog.at_level(logging.WARNING, logger="forge.tasks.registry"):
+            gym_task("twice-registered", "Pendulum-v1", lambda s: 0.0)
+            gym_task("twice-registered", "Pendulum-v1", lambda s: 1.0)
+        assert any("registered again" in r.getMessage() for r in caplog.records)
+    finally:
+        unregister("twice-registered")

@@ -12,7 +12,6 @@ import atexit
 import logging
 import multiprocessing as mp
 import os
-import signal
 import time
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -28,7 +27,7 @@ from forge.execution.jobs import (
     run_job,
     set_threads,
 )
-from forge.stopping import ignore_stop_signals
+from forge.stopping import die_with_parent, ignore_stop_signals
 
 if TYPE_CHECKING:  # signatures only: the prior package imports torch and gymnasium
     from forge.prior.artifact import SkillPrior
@@ -37,19 +36,9 @@ log = logging.getLogger(__name__)
 PriorLoader = Callable[[str, str], Any]
 
 
-def _die_with_parent() -> None:
-    """Linux: have the kernel kill this worker when the driver dies (e.g. SIGKILL), so no orphan trains on."""
-    try:
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except Exception:  # noqa: BLE001 - best effort off Linux
-        pass
-
-
 def _worker_main(conn: Any, trainer: str | Trainer, prior_dir: str | None, device: str | None,
                  threads: int | None, prior_loader: PriorLoader | None, log_path: str | None = None) -> None:
-    _die_with_parent()
+    die_with_parent()
     if log_path is not None:  # C-level chatter (MuJoCo notices) would tear the live view apart
         fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
         os.dup2(fd, 1)
