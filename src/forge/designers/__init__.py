@@ -13,7 +13,7 @@ from forge.designers.base import DesignerUnavailable, ParentInfo, Proposal, Rewa
 from forge.designers.factory import DESIGNERS, make_designer
 from forge.designers.llm import LLMDesigner
 from forge.designers.llm_config import LLMConfig, LLMError
-from forge.designers.mutate import MutationDesigner, load_starters
+from forge.designers.offline import MutationDesigner, load_starters
 from forge.designers.prompts import PromptSet, load_prompts
 from forge.designers.scripted import ScriptedDesigner
 

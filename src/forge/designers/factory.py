@@ -8,7 +8,7 @@ from typing import Sequence
 from forge.designers.base import RewardDesigner
 from forge.designers.llm import LLMDesigner
 from forge.designers.llm_config import ENV_BASE_URL, LLMConfig
-from forge.designers.mutate import MutationDesigner
+from forge.designers.offline import MutationDesigner
 from forge.designers.scripted import ScriptedDesigner
 from forge.errors import ForgeError
 
