@@ -77,32 +77,60 @@ def build_experiment_report(
     if len(roots) > 1 and out is None:
         raise ForgeError("a report over several experiments needs --out PAGE.html (it belongs to none of them)")
     a = analyse(roots, reps=reps)
-    specs, results, scores, estimates = a["specs"], a["results"], a["scores"], a["estimates"]
     html_path = Path(out) if out else ExperimentStore(roots[0]).root / "report.html"
     fig_dir, json_path = asset_paths(html_path)
-    fig_folder = fig_dir.name
-
-    images: dict[str, dict[str, bytes]] = {}
-    so_far = res.generation_curves(results, "best_so_far")
-    peaks = res.generation_curves(results, "best_per_generation")
-    images["generations"] = figs.generation_figure(
-        stats.curve_estimates(so_far, reps=max(200, reps // 4)), stats.curve_estimates(peaks, reps=max(200, reps // 4)))
-    images["env_steps"] = figs.steps_figure(res.step_curves(results))
-    images["final"] = figs.intervals_figure(estimates)
-    taus = stats.profile_thresholds(scores)
-    images["profile"] = figs.profile_figure(stats.performance_profiles(scores, taus, reps=max(200, reps // 4)), taus)
+    images = _figures(a, reps)
     for name, data in images.items():
         write_figure(data, fig_dir / name)
 
+    from forge.report.html import build_report
+
+    for r in a["every"]:  # each cell's own page, linked from the cells table
+        build_report(r.run_dir)
+    specs = a["specs"]
     cells = [(root, cell) for root, spec in specs for cell in spec.cells()]
     several = len(specs) > 1
-    task = specs[0][1].task
-    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>FORGE experiment · {escape(task)}</title>"
-             f"<style>{CSS}.ci{{color:#666;font-size:11px}}figure{{margin:1em 0}}figcaption{{font-size:12px;color:#555}}"
-             "</style></head><body>"
-             f"<h1>FORGE experiment: {escape(task)}</h1>"]
-    parts.append("<section id='summary'><h2>Summary</h2>")
-    if several:
+    parts = [
+        *_head(specs[0][1].task),
+        *_summary_section(specs, len(a["results"]), len(cells)),
+        *_methods_section(a["estimates"], a["scores"], images, fig_dir.name),
+        *_improvement_section(a["improvement"]),
+        *_curves_sections(images, fig_dir.name),
+        *_costs_section(a["costs"]),
+        *_cells_section(cells, a["every"], html_path, several),
+        *_studies_section(a["every"]),
+        "</body></html>",
+    ]
+    atomic_write_text(html_path, "\n".join(parts))
+    atomic_write_json(json_path, _analysis_json(a, several))
+    return html_path
+
+
+def _figures(a: Mapping[str, Any], reps: int) -> dict[str, dict[str, bytes]]:
+    """The page's four figures, each as PNG and SVG bytes."""
+    results, scores = a["results"], a["scores"]
+    so_far = res.generation_curves(results, "best_so_far")
+    peaks = res.generation_curves(results, "best_per_generation")
+    taus = stats.profile_thresholds(scores)
+    return {
+        "generations": figs.generation_figure(stats.curve_estimates(so_far, reps=max(200, reps // 4)),
+                                              stats.curve_estimates(peaks, reps=max(200, reps // 4))),
+        "env_steps": figs.steps_figure(res.step_curves(results)),
+        "final": figs.intervals_figure(a["estimates"]),
+        "profile": figs.profile_figure(stats.performance_profiles(scores, taus, reps=max(200, reps // 4)), taus),
+    }
+
+
+def _head(task: str) -> list[str]:
+    return [f"<!doctype html><html><head><meta charset='utf-8'><title>FORGE experiment · {escape(task)}</title>"
+            f"<style>{CSS}.ci{{color:#666;font-size:11px}}figure{{margin:1em 0}}figcaption{{font-size:12px;color:#555}}"
+            "</style></head><body>"
+            f"<h1>FORGE experiment: {escape(task)}</h1>"]
+
+
+def _summary_section(specs: Sequence[tuple[Path, Any]], finished: int, total: int) -> list[str]:
+    parts = ["<section id='summary'><h2>Summary</h2>"]
+    if len(specs) > 1:
         parts.append(f"<p>{len(specs)} experiments of one task with their cells pooled: a method's runs from "
                      "several of them count as one method (checked to be configured alike apart from the "
                      "seed).</p>")
@@ -118,14 +146,18 @@ def build_experiment_report(
         ):
             parts.append(f"<tr><th>{escape(k)}</th><td>{escape(str(v))}</td></tr>")
         parts.append("</table>")
-    parts.append(f"<p>Cells finished: {len(results)} / {len(cells)}. ")
+    parts.append(f"<p>Cells finished: {finished} / {total}. ")
     parts.append("Scores are each finished run's final cumulative best fitness (cells still "
                  "running or not started are listed under Cells and left out of every statistic). Intervals are 95 % "
                  "stratified-bootstrap confidence intervals (rliable); the IQM of fewer than four runs trims "
                  "nothing and equals the mean.</p></section>")
+    return parts
 
-    parts.append("<section id='methods'><h2>Methods side by side</h2><table><tr><th>method</th><th>runs</th>"
-                 "<th>IQM [95 % CI]</th><th>mean [95 % CI]</th><th>median [95 % CI]</th><th>per seed</th></tr>")
+
+def _methods_section(estimates: Mapping[str, Any], scores: Mapping[str, Any], images: Mapping[str, Any],
+                     fig_folder: str) -> list[str]:
+    parts = ["<section id='methods'><h2>Methods side by side</h2><table><tr><th>method</th><th>runs</th>"
+             "<th>IQM [95 % CI]</th><th>mean [95 % CI]</th><th>median [95 % CI]</th><th>per seed</th></tr>"]
     for name, e in estimates.items():
         parts.append(f"<tr><td>{escape(name)}</td><td>{len(scores[name])}</td><td>{_ci(e['iqm'])}</td>"
                      f"<td>{_ci(e['mean'])}</td><td>{_ci(e['median'])}</td>"
@@ -133,42 +165,51 @@ def build_experiment_report(
     parts.append("</table>")
     parts.append(_img(images["final"], "final", "Final best fitness per method: IQM, mean and median with 95 % CIs", fig_folder))
     parts.append("</section>")
+    return parts
 
-    parts.append("<section id='improvement'><h2>Probability of improvement</h2>"
-                 "<p>P(X &gt; Y): the chance that a random run of X ends fitter than a random run of Y "
-                 "(0.5 = no difference).</p><table><tr><th>X &gt; Y</th><th>P [95 % CI]</th></tr>")
-    for name, e in a["improvement"].items():
+
+def _improvement_section(improvement: Mapping[str, Any]) -> list[str]:
+    parts = ["<section id='improvement'><h2>Probability of improvement</h2>"
+             "<p>P(X &gt; Y): the chance that a random run of X ends fitter than a random run of Y "
+             "(0.5 = no difference).</p><table><tr><th>X &gt; Y</th><th>P [95 % CI]</th></tr>"]
+    for name, e in improvement.items():
         parts.append(f"<tr><td>{escape(name)}</td><td>{_ci(e)}</td></tr>")
-    if not a["improvement"]:
+    if not improvement:
         parts.append("<tr><td colspan='2'>one method only</td></tr>")
     parts.append("</table></section>")
+    return parts
 
-    parts.append("<section id='curves'><h2>Learning curves</h2>")
-    parts.append(_img(images["generations"], "generations", "Cumulative best fitness per generation, IQM over seeds", fig_folder))
-    parts.append(_img(images["env_steps"], "env_steps", "Cumulative best fitness against env steps, pretraining included", fig_folder))
-    parts.append("</section>")
-    parts.append("<section id='profile'><h2>Performance profile</h2>")
-    parts.append(_img(images["profile"], "profile", "Fraction of runs above each fitness threshold", fig_folder))
-    parts.append("</section>")
 
-    parts.append("<section id='costs'><h2>Costs per run</h2><table><tr><th>method</th><th>runs</th>"
-                 "<th>pretraining env steps</th><th>candidate env steps</th><th>total env steps</th>"
-                 "<th>wall time</th><th>LLM tokens</th><th>failed candidates</th></tr>")
-    for row in a["costs"]:
+def _curves_sections(images: Mapping[str, Any], fig_folder: str) -> list[str]:
+    return [
+        "<section id='curves'><h2>Learning curves</h2>",
+        _img(images["generations"], "generations", "Cumulative best fitness per generation, IQM over seeds", fig_folder),
+        _img(images["env_steps"], "env_steps", "Cumulative best fitness against env steps, pretraining included", fig_folder),
+        "</section>",
+        "<section id='profile'><h2>Performance profile</h2>",
+        _img(images["profile"], "profile", "Fraction of runs above each fitness threshold", fig_folder),
+        "</section>",
+    ]
+
+
+def _costs_section(costs: Sequence[Mapping[str, Any]]) -> list[str]:
+    parts = ["<section id='costs'><h2>Costs per run</h2><table><tr><th>method</th><th>runs</th>"
+             "<th>pretraining env steps</th><th>candidate env steps</th><th>total env steps</th>"
+             "<th>wall time</th><th>LLM tokens</th><th>failed candidates</th></tr>"]
+    for row in costs:
         parts.append(f"<tr><td>{escape(row['group'])}</td><td>{row['runs']}</td>"
                      f"<td>{row['pretraining_env_steps']:,.0f}</td><td>{row['candidate_env_steps']:,.0f}</td>"
                      f"<td>{row['total_env_steps']:,.0f}</td><td>{row['wall_time_s']:,.0f} s</td>"
                      f"<td>{row['llm_tokens']:,.0f}</td><td>{row['failed_candidates']:.1f}</td></tr>")
     parts.append("</table><p>Means over the runs of each method. Pretraining is counted once per run "
                  "that uses the prior, as the paper's cost table does.</p></section>")
+    return parts
 
-    from forge.report.html import build_report
 
-    for r in a["every"]:  # each cell's own page, linked from the table below
-        build_report(r.run_dir)
-    by_dir = {r.run_dir: r for r in a["every"]}
-    parts.append("<section id='cells'><h2>Cells</h2><table><tr>" + ("<th>experiment</th>" if several else "")
-                 + "<th>cell</th><th>status</th><th>best per generation</th><th>final</th><th>report</th></tr>")
+def _cells_section(cells: Sequence[tuple[Path, Any]], every: Sequence[Any], html_path: Path, several: bool) -> list[str]:
+    by_dir = {r.run_dir: r for r in every}
+    parts = ["<section id='cells'><h2>Cells</h2><table><tr>" + ("<th>experiment</th>" if several else "")
+             + "<th>cell</th><th>status</th><th>best per generation</th><th>final</th><th>report</th></tr>"]
     for root, cell in cells:
         run_dir = root / cell.path
         r = by_dir.get(run_dir)
@@ -180,22 +221,27 @@ def build_experiment_report(
                      f"<td>{', '.join(_f(x) for x in r.best_per_generation) if r else '-'}</td>"
                      f"<td>{_f(r.final) if r else '-'}</td><td>{link}</td></tr>")
     parts.append("</table></section>")
-    studies = [dict(row, cell=r.cell.path) for r in a["every"] for row in study_rows(r.run_dir)]
-    if studies:
-        parts.append("<section id='studies'><h2>Studies on the cells</h2><p><code>forge replay</code> and "
-                     "<code>forge retrain-best</code> results found in the cells' run directories.</p>")
-        parts.append(studies_table(studies, "cell"))
-        parts.append("</section>")
-    parts.append("</body></html>")
-    atomic_write_text(html_path, "\n".join(parts))
-    atomic_write_json(json_path, {
-        "scores": {k: [float(x) for x in v] for k, v in scores.items()},
-        "estimates": {k: {agg: e.to_dict() for agg, e in v.items()} for k, v in estimates.items()},
+    return parts
+
+
+def _studies_section(every: Sequence[Any]) -> list[str]:
+    studies = [dict(row, cell=r.cell.path) for r in every for row in study_rows(r.run_dir)]
+    if not studies:
+        return []
+    return ["<section id='studies'><h2>Studies on the cells</h2><p><code>forge replay</code> and "
+            "<code>forge retrain-best</code> results found in the cells' run directories.</p>",
+            studies_table(studies, "cell"), "</section>"]
+
+
+def _analysis_json(a: Mapping[str, Any], several: bool) -> dict[str, Any]:
+    """``analysis.json``: the page's numbers for scripts."""
+    return {
+        "scores": {k: [float(x) for x in v] for k, v in a["scores"].items()},
+        "estimates": {k: {agg: e.to_dict() for agg, e in v.items()} for k, v in a["estimates"].items()},
         "probability_of_improvement": {k: e.to_dict() for k, e in a["improvement"].items()},
         "costs": a["costs"],
-        "experiments": [str(root) for root, _ in specs],
+        "experiments": [str(root) for root, _ in a["specs"]],
         "cells": {(f"{r.experiment.name}/{r.cell.path}" if several else r.cell.path): {
             "status": r.status, "best_per_generation": list(r.best_per_generation),
             "best_so_far": list(r.best_so_far), "env_steps": list(r.env_steps)} for r in a["every"]},
-    })
-    return html_path
+    }
