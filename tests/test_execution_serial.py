@@ -70,3 +70,25 @@ def test_payload_round_trip_and_in_process_failure_capture():
     assert not failed.ok and failed.fitness == 0.0
     unknown = payload_to_result(run_job(job("y", "x"), "no.such.module:fn", None))
     assert "cannot import trainer" in unknown.error
+
+
+def test_a_job_stream_is_taken_as_it_fills():
+    """The loop puts jobs in while the executor runs; iterating waits for each, and ends at finish()."""
+    import threading
+    import time
+
+    from forge.execution import JobStream, as_stream
+
+    stream = JobStream()
+    got: list[str] = []
+    reader = threading.Thread(target=lambda: got.extend(j for j in stream))
+    reader.start()
+    stream.put("a")
+    time.sleep(0.1)
+    assert got == ["a"] and not stream.ended  # taken before the next one exists
+    stream.put("b")
+    stream.finish()
+    reader.join(timeout=5)
+    assert got == ["a", "b"] and stream.ended
+    listed = as_stream(["x", "y"])
+    assert listed.ready() == ["x", "y"] and listed.next(timeout=0) is None and listed.ended

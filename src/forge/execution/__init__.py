@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-from forge.execution.base import EventCallback, Executor, ResultCallback
+from forge.execution.base import EventCallback, Executor, Jobs, JobStream, ResultCallback, as_stream
 from forge.execution.jobs import DEFAULT_TRAINER, CandidateJob, Trainer, payload_to_result, result_to_payload, run_job
 from forge.execution.serial import SerialExecutor
 
@@ -48,9 +48,12 @@ __all__ = [
     "CandidateJob",
     "EventCallback",
     "Executor",
+    "JobStream",
+    "Jobs",
     "ResultCallback",
     "SerialExecutor",
     "Trainer",
+    "as_stream",
     "make_executor",
     "payload_to_result",
     "result_to_payload",
