@@ -3,11 +3,19 @@ loopback LLM server and a finished synthetic run. Builders and test doubles live
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 import pytest
 
 import forge
+
+
+def pytest_configure(config):
+    """A suite started in the background (nohup, ``&``, cron) inherits SIGINT ignored, and Python then
+    never raises KeyboardInterrupt; the tests of Ctrl-C need SIGINT as a terminal has it."""
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 SHIPPED_PRIOR = Path(forge.__file__).parent / "data" / "priors" / "cheetah-quickstart-v2"
 
