@@ -85,17 +85,14 @@ class CellResult:
 
 
 def parse_overrides(items: list[str]) -> tuple[tuple[str, Any], ...]:
-    out = []
-    for item in items:
-        if "=" not in item:
-            raise SystemExit(f"--set expects key=value, got {item!r}")
-        key, raw = (s.strip() for s in item.split("=", 1))
-        try:
-            value = json.loads(raw)
-        except json.JSONDecodeError:
-            value = raw
-        out.append((key, value))
-    return tuple(out)
+    """``key=value`` items read as every ``forge`` command reads ``--set`` (:func:`forge.fields.parse_assignment`)."""
+    from forge.errors import ConfigError
+    from forge.fields import parse_assignment
+
+    try:
+        return tuple(parse_assignment(item) for item in items)
+    except ConfigError as exc:
+        raise SystemExit(str(exc)) from None
 
 
 def run_cell(cell: Cell, progress_queue: Any = None) -> str:

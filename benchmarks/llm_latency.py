@@ -1,7 +1,8 @@
 """How much of an LLM's latency a run hides: the quickstart with a slow LLM against the offline designer.
 
-A loopback OpenAI-compatible server answers every chat request after ``--delay`` seconds with a valid
-cheetah reward (its speed weight a hash of the request, so children differ). The same quickstart
+A loopback OpenAI-compatible server (:mod:`forge.designers.loopback`) answers every chat request after
+``--delay`` seconds with a valid cheetah reward (its speed weight a hash of the request, so children
+differ). The same quickstart
 settings then run twice on this machine, one after the other: with the offline ``mutate`` designer,
 and with ``FORGE_LLM_BASE_URL`` pointing at the server. The LLM run waits for at least one reply per
 generation (a generation's rewards depend on the one before), so its floor is the offline run plus
@@ -19,70 +20,15 @@ synthetic trainer (``work_per_step`` sets its cost), to see the overlap without 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import shutil
 import subprocess
 import sys
-import threading
 import time
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
-REWARD = '''import numpy as np
-
-
-def compute_reward(observation, action):
-    speed_weight = {w}
-    speed = speed_weight * observation[..., 8]
-    effort = np.sum(np.square(action), axis=-1)
-    return speed - 0.05 * effort, {{"speed": speed, "effort": effort}}
-'''
-
-
-class SlowChatServer:
-    """Answers each chat request after ``delay`` seconds; records when each request came and went."""
-
-    def __init__(self, delay: float) -> None:
-        self.delay = delay
-        self.log: list[tuple[float, float]] = []
-        outer = self
-
-        class Handler(BaseHTTPRequestHandler):
-            def log_message(self, *a):
-                pass
-
-            def _send(self, body: dict) -> None:
-                data = json.dumps(body).encode()
-                self.send_response(200)
-                self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(data)))
-                self.end_headers()
-                self.wfile.write(data)
-
-            def do_GET(self):
-                self._send({"object": "list", "data": [{"id": "slow", "object": "model", "owned_by": "bench"}]})
-
-            def do_POST(self):
-                came = time.monotonic()
-                req = self.rfile.read(int(self.headers["Content-Length"]))
-                time.sleep(outer.delay)
-                w = 0.6 + int(hashlib.sha256(req).hexdigest()[:6], 16) / 16**6
-                text = f"Reward forward speed.\n\n```python\n{REWARD.format(w=round(w, 4))}```"
-                self._send({"id": "x", "object": "chat.completion", "created": 0, "model": "slow",
-                            "choices": [{"index": 0, "finish_reason": "stop",
-                                         "message": {"role": "assistant", "content": text}}],
-                            "usage": {"prompt_tokens": 100, "completion_tokens": 50, "total_tokens": 150}})
-                outer.log.append((came, time.monotonic()))
-
-        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
-        threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
-
-    def close(self) -> None:
-        self.httpd.shutdown()
-
+from forge.designers.loopback import LoopbackChatServer
 
 def run_quickstart(out: Path, env: dict[str, str]) -> float:
     t0 = time.monotonic()
@@ -100,7 +46,7 @@ def run_synthetic(out: Path, llm_url: str | None, work_per_step: int) -> float:
     s = QuickstartSettings()
     overrides = ["trainer=forge.execution.synthetic:train", f"adapt.work_per_step={work_per_step}"]
     if llm_url:
-        overrides += [f"llm.base_url={llm_url}", "llm.model=slow", "llm.api_key=k", "llm.trial=false"]
+        overrides += [f"llm.base_url={llm_url}", "llm.model=fake", "llm.api_key=k", "llm.trial=false"]
     config = build_run_config(task=s.task, designer="llm" if llm_url else "synthetic", method="forge-island",
                               generations=s.generations, population=s.population, islands=s.islands,
                               capacity=s.capacity, budget=s.budget, seed=s.seed, executor=s.executor,
@@ -121,7 +67,7 @@ def main(argv: list[str] | None = None) -> None:
     root = Path(args.out)
     shutil.rmtree(root, ignore_errors=True)
     root.mkdir(parents=True)
-    server = SlowChatServer(args.delay)
+    server = LoopbackChatServer(delay=lambda n: args.delay)
     base_env = {k: v for k, v in os.environ.items() if not k.startswith("FORGE_LLM_")}
     try:
         if args.synthetic:
@@ -129,12 +75,12 @@ def main(argv: list[str] | None = None) -> None:
             llm = run_synthetic(root / "llm", server.url, args.work_per_step)
         else:
             offline = run_quickstart(root / "offline", base_env)
-            llm = run_quickstart(root / "llm", {**base_env, "FORGE_LLM_BASE_URL": server.url, "FORGE_LLM_MODEL": "slow"})
+            llm = run_quickstart(root / "llm", {**base_env, "FORGE_LLM_BASE_URL": server.url, "FORGE_LLM_MODEL": "fake"})
     finally:
         server.close()
     gens = 3
-    replies = len(server.log)
-    waiting = sum(b - a for a, b in server.log)
+    replies = len(server.requests)
+    waiting = sum(went - came for came, went in server.requests)
     print(json.dumps({
         "delay_s": args.delay, "synthetic": args.synthetic, "offline_wall_s": round(offline, 1),
         "llm_wall_s": round(llm, 1), "extra_s": round(llm - offline, 1), "replies": replies,

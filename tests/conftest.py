@@ -51,10 +51,10 @@ def tiny_prior(cheetah):
 
 @pytest.fixture
 def chat_server():
-    """A loopback OpenAI-compatible chat server (tests/fake_llm.py) that answers with valid rewards."""
-    from fake_llm import FakeChatServer
+    """A loopback OpenAI-compatible chat server (forge.designers.loopback) that answers with valid rewards."""
+    from forge.designers.loopback import LoopbackChatServer
 
-    server = FakeChatServer()
+    server = LoopbackChatServer()
     yield server
     server.close()
 

@@ -45,6 +45,36 @@ class StreamingRecorder(InProcessExecutor):
         super().run(noted(), on_result, on_event)
 
 
+class FailsAfter:
+    """A designer that passes its first ``calls`` mutations and crossovers to ``inner`` and raises
+    ``error`` on every later one: an endpoint that goes away, or a Ctrl-C, in mid-generation. With
+    ``answered`` the failing call is still put to ``inner`` first (its answer is paid for, and cached,
+    but never stored); ``delay`` seconds pass before the error."""
+
+    def __init__(self, inner, calls: int, error: BaseException | type[BaseException], *, answered: bool = False,
+                 delay: float = 0.0) -> None:
+        self.inner, self.calls, self.error, self.answered, self.delay = inner, calls, error, answered, delay
+        self.seen = 0
+
+    def initial(self, *a, **k):
+        return self.inner.initial(*a, **k)
+
+    def mutate(self, *a, **k):
+        return self._pass(self.inner.mutate, *a, **k)
+
+    def crossover(self, *a, **k):
+        return self._pass(self.inner.crossover, *a, **k)
+
+    def _pass(self, fn, *a, **k):
+        self.seen += 1
+        if self.seen <= self.calls:
+            return fn(*a, **k)
+        if self.answered:
+            fn(*a, **k)
+        time.sleep(self.delay)
+        raise self.error
+
+
 def make_run(tmp_path: Path, designer=None) -> RunOutcome:
     """A finished three-generation synthetic run in ``tmp_path/run`` (what reports and studies read)."""
     cfg = RunConfig(task="cheetah-run", designer="synthetic", trainer=TRAINER,

@@ -4,7 +4,6 @@ designer keeps a generation's requests in flight at once while finished proposal
 
 from __future__ import annotations
 
-import time
 
 import pytest
 from typer.testing import CliRunner
@@ -16,8 +15,8 @@ from forge.evolution.loop import run_evolution
 from forge.execution.synthetic import TRAINER
 from forge.quickstart import QuickstartSettings, quickstart_config
 
-from fake_llm import FakeChatServer
-from helpers import StreamingRecorder
+from forge.designers.loopback import LoopbackChatServer
+from helpers import FailsAfter, StreamingRecorder
 from test_import_order import module_imports
 
 
@@ -93,7 +92,7 @@ def test_contradicting_options_are_refused(tmp_path):
     assert ray.executor.kind == "ray"
 
 
-def llm_run_config(server: FakeChatServer, population: int = 4):
+def llm_run_config(server: LoopbackChatServer, population: int = 4):
     return build_run_config(
         task="cheetah-run", designer="llm", generations=2, population=population, islands=2, budget=10, seed=3,
         overrides=["trainer=" + TRAINER, *(f"llm.{k}={v}" for k, v in server.llm_settings().items())])
@@ -103,7 +102,7 @@ def test_an_llm_generation_has_every_request_in_flight_and_trains_each_answer_at
     monkeypatch.delenv("FORGE_LLM_MAX_IN_FLIGHT", raising=False)
     # generation 0's four initial requests are answered at once; in generation 1 the first request
     # is answered at once and the other three after a second
-    server = FakeChatServer(delay=lambda n: 1.0 if n > 5 else 0.3)
+    server = LoopbackChatServer(delay=lambda n: 1.0 if n > 5 else 0.3)
     try:
         recorder = StreamingRecorder()
         out = run_evolution(llm_run_config(server), tmp_path / "run", executor=recorder)
@@ -118,29 +117,9 @@ def test_an_llm_generation_has_every_request_in_flight_and_trains_each_answer_at
 def test_a_designer_failure_after_some_answers_keeps_the_children_already_answered(tmp_path):
     """An endpoint that goes away mid-generation stops the run with the LLM's error, but the children
     whose rewards came back first have trained and are stored for the resume."""
-    server = FakeChatServer(delay=lambda n: 0.0)
+    server = LoopbackChatServer(delay=lambda n: 0.0)
     cfg = llm_run_config(server, population=3)
     run_dir = tmp_path / "run"
-
-    class FailsAfterFirstMutation:
-        def __init__(self, inner):
-            self.inner, self.calls = inner, 0
-
-        def initial(self, *a, **k):
-            return self.inner.initial(*a, **k)
-
-        def mutate(self, *a, **k):
-            return self._once(self.inner.mutate, *a, **k)
-
-        def crossover(self, *a, **k):
-            return self._once(self.inner.crossover, *a, **k)
-
-        def _once(self, fn, *a, **k):
-            self.calls += 1
-            if self.calls > 1:
-                time.sleep(0.5)  # the first answer is stored and queued before this one fails
-                raise ConfigError("the LLM endpoint went away")
-            return fn(*a, **k)
 
     from forge.evolution.assembly import build_designer
     from forge.evolution.store import RunStore
@@ -148,8 +127,9 @@ def test_a_designer_failure_after_some_answers_keeps_the_children_already_answer
     store = RunStore(run_dir)
     try:
         with pytest.raises(ConfigError, match="went away"):
-            run_evolution(cfg, run_dir, designer=FailsAfterFirstMutation(build_designer(cfg, store)),
-                          executor=StreamingRecorder())
+            # the first mutation is answered; the second fails half a second later, after it was queued
+            goes_away = FailsAfter(build_designer(cfg, store), 1, ConfigError("the LLM endpoint went away"), delay=0.5)
+            run_evolution(cfg, run_dir, designer=goes_away, executor=StreamingRecorder())
     finally:
         server.close()
     trained_g1 = [i for i in store.individual_ids() if i.startswith("g01") and store.has_result(i)]

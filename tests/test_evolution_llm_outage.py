@@ -13,13 +13,13 @@ from forge.evolution import build_run_config, resume_run, run_evolution
 from forge.evolution.store import RunStore
 from forge.execution.synthetic import TRAINER
 
-from fake_llm import FakeChatServer
+from forge.designers.loopback import LoopbackChatServer
 from helpers import InProcessExecutor
 
 POPULATION = 3
 
 
-def outage_config(server: FakeChatServer):
+def outage_config(server: LoopbackChatServer):
     llm = {**server.llm_settings(), "max_retries": 2, "backoff_base_s": 0.01, "backoff_max_s": 0.05}
     return build_run_config(task="cheetah-run", designer="llm", generations=2, population=POPULATION, islands=2,
                             budget=10, seed=5,
@@ -29,7 +29,7 @@ def outage_config(server: FakeChatServer):
 @pytest.mark.parametrize("status", [500, 429])
 def test_a_generation_asked_during_an_outage_is_asked_again_on_resume(tmp_path, status):
     down = {"on": False}
-    server = FakeChatServer(failure=lambda n: status if down["on"] else None)
+    server = LoopbackChatServer(failure=lambda n: status if down["on"] else None)
     run_dir = tmp_path / "run"
     store = RunStore(run_dir)
     cfg = outage_config(server)
@@ -60,7 +60,7 @@ def test_a_generation_asked_during_an_outage_is_asked_again_on_resume(tmp_path, 
 
 
 def test_the_cli_stops_with_one_sentence_and_a_non_zero_status(tmp_path):
-    server = FakeChatServer(failure=lambda n: 503)
+    server = LoopbackChatServer(failure=lambda n: 503)
     llm = {**server.llm_settings(), "max_retries": 1, "backoff_base_s": 0.01, "backoff_max_s": 0.02}
     try:
         res = CliRunner().invoke(build_app(), [

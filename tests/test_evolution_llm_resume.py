@@ -1,6 +1,6 @@
 """An LLM-designed run interrupted mid-generation resumes without asking the LLM anything twice.
 
-A tiny OpenAI-compatible server on loopback (tests/fake_llm.py) answers every chat request with a
+A tiny OpenAI-compatible server on loopback (forge.designers.loopback) answers every chat request with a
 valid cheetah reward whose weight depends on the request, so different prompts get different rewards.
 """
 
@@ -16,7 +16,7 @@ from forge.evolution.loop import RunInterrupted, run_evolution  # noqa: E402
 from forge.evolution.store import RunStore  # noqa: E402
 from forge.execution.synthetic import TRAINER  # noqa: E402
 
-from helpers import InProcessExecutor  # noqa: E402
+from helpers import FailsAfter, InProcessExecutor  # noqa: E402
 
 
 @pytest.fixture
@@ -41,30 +41,11 @@ def test_interrupted_llm_run_resumes_from_the_cache(tmp_path, server):
     run = tmp_path / "int"
     store = RunStore(run)
 
-    class StopAfterSecondAnswer:
-        """The real LLM designer; Ctrl-C arrives right after its second mutation was answered."""
-
-        def __init__(self, inner):
-            self.inner, self.calls = inner, 0
-
-        def initial(self, *a, **k):
-            return self.inner.initial(*a, **k)
-
-        def crossover(self, *a, **k):
-            return self._stop(self.inner.crossover(*a, **k))
-
-        def mutate(self, *a, **k):
-            return self._stop(self.inner.mutate(*a, **k))
-
-        def _stop(self, got):
-            self.calls += 1
-            if self.calls == 2:
-                raise KeyboardInterrupt
-            return got
-
     c = cfg(server.url)
+    # the real LLM designer; Ctrl-C arrives right after its second mutation was answered
+    stops = FailsAfter(build_designer(c, store), 1, KeyboardInterrupt, answered=True)
     with pytest.raises(RunInterrupted):
-        run_evolution(c, run, designer=StopAfterSecondAnswer(build_designer(c, store)), executor=InProcessExecutor())
+        run_evolution(c, run, designer=stops, executor=InProcessExecutor())
     assert store.read_state()["status"] == "interrupted"
     out = run_evolution(c, run, executor=InProcessExecutor())
     assert server.chats == uninterrupted  # the answered-but-unsaved prompt came from RUN/llm_cache

@@ -343,13 +343,23 @@ def resolve_config(
     overrides: list[str] | tuple[str, ...] = (),
 ) -> RunConfig:
     """Merge a config-file tree, explicit CLI values (dotted keys, None = not given) and ``--set`` items."""
+    return RunConfig.from_dict(merged_settings(base, cli, overrides))
+
+
+def merged_settings(
+    base: Mapping[str, Any] | None = None,
+    cli: Mapping[str, Any] | None = None,
+    overrides: Sequence[str] = (),
+) -> dict[str, Any]:
+    """The settings tree of :func:`resolve_config` before it becomes a RunConfig: a copy of ``base``,
+    then the CLI values given (not None), then the ``--set`` items."""
     tree: dict[str, Any] = _deep_copy(dict(base or {}))
     for key, value in (cli or {}).items():
         if value is not None:
             set_key(tree, key, value)
     for key, value in parse_overrides(list(overrides)):
         set_key(tree, key, value)
-    return RunConfig.from_dict(tree)
+    return tree
 
 
 def build_run_config(
@@ -371,14 +381,13 @@ def build_run_config(
     overrides: Sequence[str] | None = None,
     config_file: str | Path | None = None,
     task_files: Sequence[str | Path] | None = None,
-    base: Mapping[str, Any] | None = None,
 ) -> RunConfig:
     """The one way a run's configuration is made from user-facing settings (None = not given): what
     ``forge evolve``, ``forge quickstart``, ``forge experiment`` and Python callers all go through, so
     the same settings give the same run whichever door they come in by.
 
-    Precedence, lowest first: defaults < ``config_file`` (or an already parsed ``base`` tree) < the
-    named arguments < ``overrides`` (``--set key=value`` items). Besides merging it decides:
+    Precedence, lowest first: defaults < ``config_file`` < the named arguments < ``overrides``
+    (``--set key=value`` items), merged by :func:`merged_settings`. Besides merging it decides:
 
     * the designer when none is named anywhere: ``scripted`` when reward files are given, else the
       LLM when ``FORGE_LLM_BASE_URL`` is set, else the offline ``mutate`` designer;
@@ -389,7 +398,6 @@ def build_run_config(
     and refuses options that contradict each other instead of silently dropping one: reward files
     with a designer other than ``scripted``, or a Ray address with ``executor=serial``.
     """
-    tree = load_config_file(config_file) if config_file else _deep_copy(dict(base or {}))
     cli: dict[str, Any] = {
         "task": task,
         "prior": str(Path(prior).resolve()) if prior else None,
@@ -407,11 +415,7 @@ def build_run_config(
         "executor.gpus_per_candidate": gpus_per_candidate,
         "task_files": [str(Path(f).resolve()) for f in task_files] if task_files else None,
     }
-    for key, value in cli.items():
-        if value is not None:
-            set_key(tree, key, value)
-    for key, value in parse_overrides(list(overrides or ())):
-        set_key(tree, key, value)
+    tree = merged_settings(load_config_file(config_file) if config_file else None, cli, overrides or ())
     if "designer" not in tree:
         from forge.designers.factory import default_designer
 

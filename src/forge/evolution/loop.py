@@ -260,11 +260,13 @@ class Evolution:
             else:
                 stream.put(job)
 
+        self._task_file_payload()  # read once here, not raced for by the proposer thread
+        missing = []
         for plan in todo:
             if self.store.has_proposal(plan.id):
                 stored(plan)
-        missing = [p for p in todo if not self.store.has_proposal(p.id)]
-        self._task_file_payload()  # read once here, not raced for by the proposer thread
+            else:
+                missing.append(plan)
         proposer = _Proposer(lambda stop: self._propose(missing, db, plans, stored, stop), stream)
         try:
             self.executor.run(stream, lambda job, result: self._record(state, job.id, result), self.observer.candidate_event)
@@ -343,8 +345,7 @@ class Evolution:
         )
 
     def _propose(self, plans: Sequence[ChildPlan], db: dbf.Database, generation_plans: Sequence[ChildPlan],
-                 stored: Callable[[ChildPlan], None] = lambda plan: None,
-                 stop: threading.Event | None = None) -> None:
+                 stored: Callable[[ChildPlan], None], stop: threading.Event) -> None:
         """Ask the designer for every plan lacking a stored answer, store each answer the moment it
         comes and call ``stored(plan)`` after it (the loop then queues that child's training).
 
@@ -356,7 +357,6 @@ class Evolution:
         """
         if not plans:
             return
-        stop = stop or threading.Event()
         fitness = {m.id: m.fitness for m in db.members()}
         missing = {p.id for p in plans}
 

@@ -1,12 +1,13 @@
-"""A loopback OpenAI-compatible chat server for evolution tests.
+"""A stand-in OpenAI-compatible chat server on loopback, for tests and benchmarks of the LLM path.
 
 Every chat request is answered with a valid cheetah reward whose speed weight is a hash of the
 request, so different prompts get different rewards and the same prompt the same one. It counts the
-requests, how many were in flight at once, and when each reply went out; ``delay(n)`` (n = 1 for the
+requests, how many were in flight at once, and when each came and went; ``delay(n)`` (n = 1 for the
 first request) says how long the server thinks before answering request n, and ``failure(n)`` an
 HTTP status to answer it with instead (None: answer), sent with ``Retry-After: 0`` for a 429.
 ``answered`` counts the successful replies per request body: a run that asks nothing twice keeps
-every count at 1.
+every count at 1. No model is involved: point ``FORGE_LLM_BASE_URL`` at :attr:`LoopbackChatServer.url`
+to exercise a run's LLM path (requests, retries, cache, latency) on a machine without one.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ def compute_reward(observation, action):
 '''
 
 
-class FakeChatServer:
+class LoopbackChatServer:
     def __init__(self, delay: Callable[[int], float] = lambda n: 0.0,
                  failure: Callable[[int], int | None] = lambda n: None) -> None:
         self.chats = 0
@@ -38,6 +39,8 @@ class FakeChatServer:
         self.in_flight = 0
         self.max_in_flight = 0
         self.reply_times: list[float] = []
+        self.requests: list[tuple[float, float]] = []
+        """(came, went) of every request, in the order they were answered."""
         self.delay = delay
         lock = threading.Lock()
         outer = self
@@ -60,6 +63,7 @@ class FakeChatServer:
                 self._send({"object": "list", "data": [{"id": "fake", "object": "model", "owned_by": "t"}]})
 
             def do_POST(self):
+                came = time.monotonic()
                 req = self.rfile.read(int(self.headers["Content-Length"]))
                 with lock:
                     outer.chats += 1
@@ -86,7 +90,9 @@ class FakeChatServer:
                 finally:
                     with lock:
                         outer.in_flight -= 1
-                        outer.reply_times.append(time.monotonic())
+                        went = time.monotonic()
+                        outer.reply_times.append(went)
+                        outer.requests.append((came, went))
 
         self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
