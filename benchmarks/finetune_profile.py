@@ -26,7 +26,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from forge.adapt import AdaptConfig
 from forge.adapt.bench import bench_reward_source, untrained_prior
-from forge.adapt.finetune import OnlineBuffer, SFFineTuner
+from forge.adapt.finetune import OnlineBuffer, SFFineTuner, UpdateStats
 from forge.adapt.reward_env import CandidateReward
 from forge.rewards import RewardProgram
 from forge.tasks import get_task
@@ -77,7 +77,7 @@ def main() -> None:
     task = get_task(args.task)
     tuner = forge_tuner(task)
     online = random_online(tuner, task)
-    stats = torch.zeros(5)
+    stats = UpdateStats("cpu")
     forge_step = lambda: tuner.update(online, stats)  # noqa: E731
     model = sb3_model(task)
     sac_step = lambda: model.train(gradient_steps=1, batch_size=256)  # noqa: E731

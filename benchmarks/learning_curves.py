@@ -69,6 +69,7 @@ class Mark:
     fitness: float
     mean_length: float
     train_wall_s: float
+    held_pose: int | None = None  # evaluation episodes that held a pose (measured against the prior's buffer)
 
 
 @dataclass
@@ -77,10 +78,13 @@ class CellResult:
     marks: list[Mark] = field(default_factory=list)
     skill_r2: float | None = None
     start_used: str | None = None
+    held_episodes: int | None = None  # FORGE starts: training episodes that held a pose (docs/adapt.md)
+    episodes: int | None = None
 
     def to_json(self) -> str:
         d = {"key": self.cell.key(), "cell": asdict(self.cell), "marks": [asdict(m) for m in self.marks],
-             "skill_r2": self.skill_r2, "start_used": self.start_used}
+             "skill_r2": self.skill_r2, "start_used": self.start_used, "held_episodes": self.held_episodes,
+             "episodes": self.episodes}
         return json.dumps(d)
 
 
@@ -121,11 +125,14 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
     clock = {"t0": time.perf_counter(), "eval": 0.0, "steps": 0, "reported": 0}
     holder: dict[str, Any] = {}
 
+    scale = SkillPrior.load(cell.prior).actor.obs_scale.numpy() if cell.prior else None
+
     def score(steps: int) -> None:
         t = time.perf_counter()
-        ev = evaluate(task, holder["policy"](), cell.eval_episodes, seed=10_000)
+        ev = evaluate(task, holder["policy"](), cell.eval_episodes, seed=10_000, pose_scale=scale)
         done = time.perf_counter()
-        result.marks.append(Mark(steps, ev.fitness, ev.mean_length, t - clock["t0"] - clock["eval"]))
+        held = sum(ev.held_pose) if scale is not None else None
+        result.marks.append(Mark(steps, ev.fitness, ev.mean_length, t - clock["t0"] - clock["eval"], held))
         clock["eval"] += done - t
 
     def on_step(n: int) -> None:
@@ -149,7 +156,8 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
         holder["policy"] = tuner.policy
         if 0 in marks:
             score(0)
-        tuner.train(budget, on_step)
+        metrics = tuner.train(budget, on_step).metrics
+        result.held_episodes, result.episodes = int(metrics["held_episodes"]), len(metrics["episodes"])
     if progress_queue is not None and clock["steps"] > clock["reported"]:
         progress_queue.put(clock["steps"] - clock["reported"])
     return result.to_json()

@@ -44,7 +44,7 @@ def run_synthetic(out: Path, llm_url: str | None, work_per_step: int) -> float:
     from forge.quickstart import QuickstartSettings
 
     s = QuickstartSettings()
-    overrides = ["trainer=forge.execution.synthetic:train", f"adapt.work_per_step={work_per_step}"]
+    overrides = ["trainer=forge.testing.synthetic:train", f"adapt.work_per_step={work_per_step}"]
     if llm_url:
         overrides += [f"llm.base_url={llm_url}", "llm.model=fake", "llm.api_key=k", "llm.trial=false"]
     config = build_run_config(task=s.task, designer="llm" if llm_url else "synthetic", method="forge-island",

@@ -26,7 +26,7 @@ from forge.prior.pretrain import PriorTrainer, set_threads
 
 
 def random_buffer(steps: int):
-    cfg = PriorConfig.from_preset("cpu", explore_steps=steps, seed_steps=steps)
+    cfg = PriorConfig.from_preset("cpu", **{"explore.steps": steps, "explore.seed_steps": steps})
     buf, _ = explore("cheetah", cfg, progress=False, device="cpu")
     return buf
 
@@ -50,14 +50,14 @@ def time_training(buf, preset: str, steps: int, warmup: int = 10) -> dict:
 
 def time_exploration(updates: int, preset: str = "cpu") -> dict:
     base = PriorConfig.from_preset(preset)
-    cfg = base.replace(seed_steps=1000, explore_steps=1000 + updates * base.explore_update_every)
+    cfg = base.replace(**{"explore.seed_steps": 1000, "explore.steps": 1000 + updates * base.explore.update_every})
     t0 = time.perf_counter()
     _, summary = explore("cheetah", cfg, progress=False)
     wall = time.perf_counter() - t0
-    learn = cfg.explore_steps - cfg.seed_steps
-    return {"preset": preset, "env_steps": cfg.explore_steps, "agent_updates": summary["agent_updates"],
-            "update_every": cfg.explore_update_every, "wall_s": round(wall, 2),
-            "env_steps_per_s_overall": round(cfg.explore_steps / wall, 1),
+    learn = cfg.explore.steps - cfg.explore.seed_steps
+    return {"preset": preset, "env_steps": cfg.explore.steps, "agent_updates": summary["agent_updates"],
+            "update_every": cfg.explore.update_every, "wall_s": round(wall, 2),
+            "env_steps_per_s_overall": round(cfg.explore.steps / wall, 1),
             "note": f"{learn} of the steps run TD3 + RND updates"}
 
 

@@ -7,7 +7,7 @@ because a run pays it once, not per generation.
 
     python benchmarks/ray_speedup.py --workers 2 --candidates 8 --seconds 3 [--trainer real [--prior DIR]] [--cluster] [--append]
 
-``--trainer synthetic`` (default) burns float32 matmuls (forge.execution.synthetic); ``--trainer real``
+``--trainer synthetic`` (default) burns float32 matmuls (forge.testing.synthetic); ``--trainer real``
 trains real candidates on cheetah-run: SB3 SAC (REvolve-auto's learner, no prior), or with
 ``--prior DIR`` FORGE's own learner fine-tuning that prior (serial loads it from disk in its worker,
 Ray puts it in the object store once). ``--cluster`` runs the Ray side on a local multi-node cluster
@@ -29,7 +29,7 @@ def calibrate(seconds: float) -> int:
     """Work units (per env step) that make one synthetic candidate of 100 steps take ``seconds`` on one thread."""
     import torch
 
-    from forge.execution.synthetic import _cpu_work
+    from forge.testing.synthetic import _cpu_work
 
     torch.set_num_threads(1)
     _cpu_work(200, 64)
@@ -43,17 +43,18 @@ work = 1
 
 
 def jobs_for(args: argparse.Namespace) -> tuple[list, str]:
+    from forge.adapt import AdaptConfig
     from forge.execution import CandidateJob
-    from forge.execution.synthetic import TRAINER, reward_source
+    from forge.testing.synthetic import TRAINER, reward_source
 
     global work
     if args.trainer == "synthetic":
         work = calibrate(args.seconds)
         jobs = [CandidateJob(id=f"c{i}", task="cheetah-run", reward_source=reward_source(0.1 * i), budget=100,
-                             learner="forge-sf", seed=i, adapt_config={"work_per_step": work}, uses_prior=False)
+                             learner="forge-sf", seed=i, adapt_config=AdaptConfig(),
+                             trainer_options={"work_per_step": work}, uses_prior=False)
                 for i in range(args.candidates)]
         return jobs, TRAINER
-    from forge.adapt import AdaptConfig
 
     src = reward_source(1.0)
     cfg = AdaptConfig.from_preset("cpu", sac_learning_starts=200, eval_episodes=1, sac_chunk=500)
@@ -85,7 +86,7 @@ def main() -> None:
 
     serial = SerialExecutor(trainer, args.prior, torch_threads=1)
     if args.trainer == "synthetic":  # start the worker process first, as for Ray below
-        serial.run([dataclasses.replace(jobs[0], id="warm", budget=1, adapt_config={})], lambda j, r: None)
+        serial.run([dataclasses.replace(jobs[0], id="warm", budget=1, trainer_options={})], lambda j, r: None)
     t = time.perf_counter()
     serial.run(jobs, lambda j, r: (results.setdefault("serial", {}).__setitem__(j.id, r.fitness),
                                    busy.setdefault("serial", []).append(r.wall_time_s)))
@@ -109,7 +110,7 @@ def main() -> None:
         ex = RayExecutor(trainer, args.prior, num_cpus=1, torch_threads=1)
         # each warm-up task lasts ~1 s so that every worker process starts (and imports torch) now;
         # instant ones would all land on the first worker and leave a cold start inside the timing
-        warm = [dataclasses.replace(jobs[0], id=f"warm{i}", adapt_config={"work_per_step": max(1, work // 3)})
+        warm = [dataclasses.replace(jobs[0], id=f"warm{i}", trainer_options={"work_per_step": max(1, work // 3)})
                 for i in range(args.workers)]
         if args.trainer == "synthetic":
             ex.run(warm, lambda j, r: None)  # start the worker processes, as a run's first generation does

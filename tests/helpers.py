@@ -12,7 +12,7 @@ from pathlib import Path
 
 from forge.evolution.config import EvolutionConfig, RunConfig
 from forge.evolution.loop import RunOutcome, run_evolution
-from forge.execution.synthetic import TRAINER, SyntheticDesigner
+from forge.testing.synthetic import TRAINER, SyntheticDesigner
 
 
 class InProcessExecutor:

@@ -11,14 +11,15 @@ from typer.testing import CliRunner
 
 from forge.adapt import AdaptConfig, train_candidate
 from forge.cli import build_app
+from forge.evolution.state import RunState
 from forge.evolution.store import RunStore
 from forge.prior import SkillPrior
 from forge.prior.buffer import EpisodeBuffer
 from forge.tasks import get_task
 
 REWARD = "def compute_reward(observation):\n    return float(observation[8]), {'v': float(observation[8])}\n"
-SMALL = ["--set", "threads=1", "--set", "cov_samples=500", "--set", "hidden_dim=32", "--set", "phi_hidden_dim=32",
-         "--set", "explore_hidden_dim=32", "--set", "seed_steps=400", "--quiet"]
+SMALL = ["--set", "threads=1", "--set", "cov_samples=500", "--set", "hidden_dim=32", "--set", "phi.hidden_dim=32",
+         "--set", "explore.hidden_dim=32", "--set", "explore.seed_steps=400", "--quiet"]
 
 
 def invoke(*args: str):
@@ -29,7 +30,7 @@ def invoke(*args: str):
 def rnd_prior(tmp_path_factory):
     out = tmp_path_factory.mktemp("rnd") / "prior"
     res = invoke("pretrain", "--embodiment", "cheetah", "--explore-steps", "1000", "--train-steps", "20",
-                 "--set", "explore_episode_steps=250", "--set", "explore_truncate_stuck=0", "--out", str(out), *SMALL)
+                 "--set", "explore.episode_steps=250", "--set", "explore.truncate_stuck=0", "--out", str(out), *SMALL)
     assert res.exit_code == 0, res.output
     return out
 
@@ -43,7 +44,7 @@ def run_dir(rnd_prior, tmp_path_factory):
     run = tmp_path_factory.mktemp("run") / "run"
     store = RunStore(run)
     store.write_config({"task": "cheetah-run", "prior": str(rnd_prior)})
-    store.write_state({"generation": 1})
+    store.write_state(dataclasses.replace(RunState.initial(islands=1, seed=0), generation=1))
     for i, fitness in enumerate((0.5, 2.0)):  # the second individual is the fitter one
         result = train_candidate(task, REWARD, None, 150, cfg, prior=prior, seed=i)
         assert result.ok, result.error
@@ -64,7 +65,7 @@ def test_exploration_episodes_end_where_the_embodiment_is_stuck(monkeypatch):
     emb = forge.tasks.get_embodiment("cheetah")
     fast = lambda obs: bool(obs[8] > 0.3)  # noqa: E731  "stuck" = moving forward faster than 0.3 m/s
     monkeypatch.setattr(forge.tasks, "get_embodiment", lambda name: dataclasses.replace(emb, explore_stuck=fast))
-    cfg = PriorConfig.from_preset("cpu", explore_steps=1500, seed_steps=1500, explore_hidden_dim=32, threads=1)
+    cfg = PriorConfig.from_preset("cpu", threads=1, **{"explore.steps": 1500, "explore.seed_steps": 1500, "explore.hidden_dim": 32})
     buf, _ = explore("cheetah", cfg, progress=False)
     nxt = np.asarray(buf.next_observations)
     assert buf.num_episodes > 3
@@ -72,21 +73,21 @@ def test_exploration_episodes_end_where_the_embodiment_is_stuck(monkeypatch):
         inside = nxt[ep.start : ep.stop - 1, 8]
         assert (inside <= 0.3).all()  # nothing stuck before the cut
         assert buf.truncated[ep.stop - 1] and (nxt[ep.stop - 1, 8] > 0.3 or ep.stop == len(buf))
-    off, _ = explore("cheetah", cfg.replace(explore_truncate_stuck=0), progress=False)
+    off, _ = explore("cheetah", cfg.replace(**{"explore.truncate_stuck": 0}), progress=False)
     assert off.num_episodes == 2  # 1000 + 500 steps: the env's own episode length
     from forge.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="explore_truncate_stuck must be 0 or 1"):
-        cfg.replace(explore_truncate_stuck=2)
-    with pytest.raises(ConfigError, match="explore_episode_steps must be >= 0"):
-        cfg.replace(explore_episode_steps=-1)
+    with pytest.raises(ConfigError, match="explore.truncate_stuck must be 0 or 1"):
+        cfg.replace(**{"explore.truncate_stuck": 2})
+    with pytest.raises(ConfigError, match="explore.episode_steps must be >= 0"):
+        cfg.replace(**{"explore.episode_steps": -1})
 
 
 def test_default_exploration_restarts_an_upside_down_cheetah():
     from forge.prior import PriorConfig, explore
 
-    cfg = PriorConfig.from_preset("cpu", explore_steps=2000, seed_steps=2000, explore_hidden_dim=32, threads=1)
-    assert cfg.explore_truncate_stuck == 1
+    cfg = PriorConfig.from_preset("cpu", threads=1, **{"explore.steps": 2000, "explore.seed_steps": 2000, "explore.hidden_dim": 32})
+    assert cfg.explore.truncate_stuck == 1
     buf, _ = explore("cheetah", cfg, progress=False)
     pitch = np.asarray(buf.next_observations)[:, 1]
     assert buf.num_episodes > 2  # random actions alone flip the cheetah within a few hundred steps
@@ -131,7 +132,7 @@ def test_a_run_prior_that_is_not_reused_is_counted_too(rnd_prior, run_dir, tmp_p
 def test_bootstrap_errors_are_one_clear_sentence(rnd_prior, tmp_path):
     empty = tmp_path / "empty-run"
     RunStore(empty).write_config({"task": "cheetah-run", "prior": str(rnd_prior)})
-    RunStore(empty).write_state({"generation": 0})
+    RunStore(empty).write_state(RunState.initial(islands=1, seed=0))
     res = invoke("pretrain", "--embodiment", "cheetah", "--buffer", "rnd+expert", "--expert", str(empty),
                  "--explore-from", str(rnd_prior), "--out", str(tmp_path / "x"), *SMALL)
     assert res.exit_code == 2 and "no successful individual" in " ".join(res.output.split())

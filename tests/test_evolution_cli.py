@@ -6,7 +6,7 @@ from typer.testing import CliRunner
 
 from forge.cli import build_app
 
-SYN = ["--designer", "synthetic", "--set", "trainer=forge.execution.synthetic:train"]
+SYN = ["--designer", "synthetic", "--set", "trainer=forge.testing.synthetic:train"]
 
 
 def test_evolve_prints_generation_tables_and_refuses_to_overwrite(tmp_path):

@@ -12,7 +12,7 @@ from forge.cli import build_app
 from forge.errors import ConfigError
 from forge.evolution import build_run_config
 from forge.evolution.loop import run_evolution
-from forge.execution.synthetic import TRAINER
+from forge.testing.synthetic import TRAINER
 from forge.quickstart import QuickstartSettings, quickstart_config
 
 from forge.designers.loopback import LoopbackChatServer

@@ -11,7 +11,7 @@ from forge.cli import build_app
 from forge.designers import DesignerUnavailable
 from forge.evolution import build_run_config, resume_run, run_evolution
 from forge.evolution.store import RunStore
-from forge.execution.synthetic import TRAINER
+from forge.testing.synthetic import TRAINER
 
 from forge.designers.loopback import LoopbackChatServer
 from helpers import InProcessExecutor
@@ -44,7 +44,7 @@ def test_a_generation_asked_during_an_outage_is_asked_again_on_resume(tmp_path, 
             run_evolution(cfg, run_dir, executor=GoesDownAfterGenerationZero())
         assert f"forge resume {run_dir}" in str(stopped.value)
         state = store.read_state()
-        assert state["status"] == "stopped" and state["generation"] == 1
+        assert state.status == "stopped" and state.generation == 1
         g1 = [i for i in store.individual_ids() if i.startswith("g01")]
         assert not any(store.has_result(i) or store.has_proposal(i) for i in g1)  # nothing recorded as failed
 
@@ -52,7 +52,7 @@ def test_a_generation_asked_during_an_outage_is_asked_again_on_resume(tmp_path, 
         out = resume_run(run_dir, executor=InProcessExecutor())
     finally:
         server.close()
-    assert out.generations_done == 2 and store.read_state()["status"] == "finished"
+    assert out.generations_done == 2 and store.read_state().status == "finished"
     g1 = [i for i in store.individual_ids() if i.startswith("g01")]
     assert len(g1) == POPULATION
     assert all(store.read_result(i)["error"] is None for i in g1)

@@ -11,10 +11,11 @@ import pytest
 designers = pytest.importorskip("forge.designers")
 
 from forge.evolution.config import EvolutionConfig, RunConfig  # noqa: E402
+from forge.designers.llm_config import LLMConfig  # noqa: E402
 from forge.evolution.assembly import build_designer  # noqa: E402
 from forge.evolution.loop import RunInterrupted, run_evolution  # noqa: E402
 from forge.evolution.store import RunStore  # noqa: E402
-from forge.execution.synthetic import TRAINER  # noqa: E402
+from forge.testing.synthetic import TRAINER  # noqa: E402
 
 from helpers import FailsAfter, InProcessExecutor  # noqa: E402
 
@@ -26,7 +27,7 @@ def server(chat_server):
 
 def cfg(url: str) -> RunConfig:
     return RunConfig(task="cheetah-run", designer="llm", trainer=TRAINER, propose_workers=1,
-                     llm={"base_url": url, "model": "fake", "api_key": "k", "max_retries": 0, "trial": False},
+                     llm=LLMConfig(base_url=url, model="fake", api_key="k", max_retries=0, trial=False),
                      evolution=EvolutionConfig(generations=2, population=4, islands=2, budget=10, seed=3))
 
 
@@ -46,9 +47,9 @@ def test_interrupted_llm_run_resumes_from_the_cache(tmp_path, server):
     stops = FailsAfter(build_designer(c, store), 1, KeyboardInterrupt, answered=True)
     with pytest.raises(RunInterrupted):
         run_evolution(c, run, designer=stops, executor=InProcessExecutor())
-    assert store.read_state()["status"] == "interrupted"
+    assert store.read_state().status == "interrupted"
     out = run_evolution(c, run, executor=InProcessExecutor())
     assert server.chats == uninterrupted  # the answered-but-unsaved prompt came from RUN/llm_cache
     assert [store.reward_source(i) for i in store.individual_ids()] == [ref.reward_source(i) for i in ref.individual_ids()]
     assert out.best_fitness == full.best_fitness
-    assert store.read_state()["costs"]["llm_tokens"]["total_tokens"] > 0
+    assert store.read_state().costs["llm_tokens"]["total_tokens"] > 0

@@ -9,12 +9,14 @@ import numpy as np
 import pytest
 
 from forge.evolution import database as dbf
-from forge.evolution.config import EvolutionConfig, RunConfig
+from forge.evolution.config import EvolutionConfig, ExecutorConfig, RunConfig
 from forge.evolution.loop import Evolution, run_evolution
 from forge.evolution.planning import plan_generation, select
 from forge.evolution.methods import get_method
+from forge.designers.llm_config import LLMConfig
+from forge.evolution.state import RunState
 from forge.evolution.store import RunStore
-from forge.execution.synthetic import TRAINER, SyntheticDesigner
+from forge.testing.synthetic import TRAINER, SyntheticDesigner
 
 from helpers import InProcessExecutor
 
@@ -100,9 +102,12 @@ def test_run_writes_the_store_layout(tmp_path):
     lineage = store.read_lineage("g01-c00")
     assert set(lineage) >= {"reward_parents", "policy_parent", "init_from"}
     state = store.read_state()
-    assert state["status"] == "finished" and state["generation"] == 3
-    assert state["costs"]["candidate_env_steps"] == 18 * 100
-    assert state["costs"]["llm_tokens"]["total_tokens"] == 18 * 10
+    assert state.status == "finished" and state.generation == 3 and state.finished
+    assert state.costs["candidate_env_steps"] == 18 * 100
+    assert state.costs["llm_tokens"]["total_tokens"] == 18 * 10
+    # state.json holds what RunState reads back, and nothing it drops
+    raw = json.loads((out.run_dir / "state.json").read_text())
+    assert RunState.from_dict(raw).to_dict() == {k: v for k, v in raw.items() if k != "version"}
     cfg = json.loads((out.run_dir / "config.json").read_text())
     assert cfg["evolution"]["population"] == 6 and cfg["resolved"]["island_capacity"] == 4
     # π* is the best of all successful individuals and its lineage follows the inherited policies
@@ -131,7 +136,7 @@ def test_generation_whose_candidates_all_fail_does_not_stop_the_run(tmp_path):
             assert r["fitness"] == 0.0 and "raised" in r["error"] and not r["has_checkpoint"]
     assert gens[2]["database"] == gens[0]["database"] or gens[2]["migration"] or gens[1]["migration"]
     assert out.best_id.startswith("g00")
-    assert store.read_state()["costs"]["failed_candidates"] == 12
+    assert store.read_state().costs["failed_candidates"] == 12
 
 
 def test_failed_generation_zero_restarts_from_initial_proposals(tmp_path):
@@ -219,27 +224,39 @@ def test_config_validation_messages():
         RunConfig(task="cheetah-run", designer="scripted", trainer=TRAINER)
     with pytest.raises(ConfigError, match="must lie in"):
         EvolutionConfig(crossover_prob=1.5)
-    # learner and LLM settings are checked when the config is made, not when a worker first reads them
+    # learner and LLM settings given as mappings are checked when the config is made, not when a worker
+    # first reads them
+    def made(**settings):
+        return RunConfig.from_dict({"task": "cheetah-run", "prior": "p", **settings})
+
     with pytest.raises(ConfigError, match=r"unknown adapt setting\(s\) \['lrr'\]; known: .*'lr'"):
-        RunConfig(task="cheetah-run", prior="p", adapt={"lrr": 1e-3})
+        made(adapt={"lrr": 1e-3})
     with pytest.raises(ConfigError, match="offline_fraction must be in"):
-        RunConfig(task="cheetah-run", prior="p", adapt={"offline_fraction": 2.0})
+        made(adapt={"offline_fraction": 2.0})
     with pytest.raises(ConfigError, match=r"unknown llm setting\(s\) \['modle'\]"):
-        RunConfig(task="cheetah-run", prior="p", llm={"modle": "x"})
-    ok = RunConfig(task="cheetah-run", prior="p", adapt_preset="paper", adapt={"lr": 3e-4}, llm={"model": "m"})
+        made(llm={"modle": "x"})
+    ok = made(adapt_preset="paper", adapt={"lr": 3e-4}, llm={"model": "m"})
     assert ok.adapt.lr == 3e-4 and ok.adapt.batch_size == 1024  # preset, then overrides
     assert ok.llm_config(cache_dir="c").model == "m" and ok.llm_config(cache_dir="c").cache_dir == "c"
     with pytest.raises(ConfigError, match="LLM setting max_in_flight must be a number at least 1"):
-        RunConfig(task="cheetah-run", prior="p", llm={"max_in_flight": 0})
+        made(llm={"max_in_flight": 0})
     # a custom trainer's own keys become its options; the adapt fields it shares stay typed
-    custom = RunConfig(task="t", trainer=TRAINER, adapt={"work_per_step": 3, "lr": 0.01})
+    custom = RunConfig.from_dict({"task": "t", "trainer": TRAINER, "adapt": {"work_per_step": 3, "lr": 0.01}})
     assert custom.trainer_options == {"work_per_step": 3} and custom.adapt.lr == 0.01
     assert custom.trainer_settings()["work_per_step"] == 3 and custom.trainer_settings()["preset"] == "cpu"
     assert ok.trainer_settings() is ok.adapt
+    # made directly, a config takes typed settings and is never rewritten: None means the defaults
+    with pytest.raises(ConfigError, match="RunConfig.adapt must be None or of type AdaptConfig .* RunConfig.from_dict"):
+        RunConfig(task="cheetah-run", prior="p", adapt={"lr": 1e-3})
+    plain = RunConfig(task="cheetah-run", prior="p", adapt_preset="paper")
+    assert plain.adapt is None and plain.llm is None and plain.adapt_config().batch_size == 1024
+    assert RunConfig.from_dict(plain.to_dict()).adapt == plain.adapt_config()  # stored in full, read back typed
+    with pytest.raises(ConfigError, match="py_modules must be a tuple"):
+        ExecutorConfig(py_modules=["a"])
 
 
 def test_llm_settings_left_unset_come_from_the_environment_that_resolves_them(monkeypatch):
-    cfg = RunConfig(task="cheetah-run", prior="p", llm={"model": "mine"})
+    cfg = RunConfig.from_dict({"task": "cheetah-run", "prior": "p", "llm": {"model": "mine"}})
     assert cfg.llm.temperature is None and cfg.to_dict()["llm"]["temperature"] is None  # stored unresolved
     monkeypatch.setenv("FORGE_LLM_TEMPERATURE", "0.3")
     monkeypatch.setenv("FORGE_LLM_MODEL", "theirs")
@@ -251,12 +268,12 @@ def test_llm_settings_left_unset_come_from_the_environment_that_resolves_them(mo
 
 
 def test_overrides_and_yaml(tmp_path):
-    from forge.evolution.config import resolve_config
+    from forge.evolution.settings import resolve_config
 
     f = tmp_path / "c.yaml"
-    f.write_text("task: cheetah-run\ndesigner: synthetic\ntrainer: forge.execution.synthetic:train\n"
+    f.write_text("task: cheetah-run\ndesigner: synthetic\ntrainer: forge.testing.synthetic:train\n"
                  "evolution:\n  generations: 2\n  population: 3\nadapt:\n  lr: 0.001\n")
-    from forge.evolution.config import load_config_file
+    from forge.evolution.settings import load_config_file
 
     cfg = resolve_config(load_config_file(f), {"evolution.population": 5},
                          ["islands=3", "adapt.batch=64", "executor.timeout_s=9", "temperature=0.5"])
@@ -301,7 +318,7 @@ def test_a_stored_configuration_that_no_longer_validates_says_why(tmp_path):
 def test_api_key_is_not_written_to_the_run_directory(tmp_path):
     import dataclasses
 
-    cfg = dataclasses.replace(config(generations=1), llm={"api_key": "sk-secret", "model": "m"})
+    cfg = dataclasses.replace(config(generations=1), llm=LLMConfig(api_key="sk-secret", model="m"))
     out = run_evolution(cfg, tmp_path / "k", designer=SyntheticDesigner(), executor=InProcessExecutor())
     text = (out.run_dir / "config.json").read_text() + (out.run_dir / "config.yaml").read_text()
     assert "sk-secret" not in text and '"model": "m"' in text
@@ -318,9 +335,9 @@ def test_resume_after_partial_initial_proposals_gives_each_child_its_own_reward(
     from forge.evolution.assembly import resolved_config_dict
 
     ev.store.write_config(resolved_config_dict(cfg))
-    state = ev._initial_state()
+    state = RunState.initial(2, cfg.evolution.seed)
     plans = plan_generation(dbf.empty_database(2), 0, cfg.evolution, cfg.method)
-    state["plans"] = [p.to_dict() for p in plans]
+    state.plans = plans
     ev._t0, ev._wall_before, ev._pretrain_steps = 0.0, 0.0, 0
     ev.store.write_state(state)
     from forge.evolution.planning import INITIAL_KEY, int_seed
@@ -332,3 +349,11 @@ def test_resume_after_partial_initial_proposals_gives_each_child_its_own_reward(
     store = RunStore(out.run_dir)
     assert [store.reward_source(i) for i in store.individual_ids()] == [ref.reward_source(i) for i in ref.individual_ids()]
     assert out.best_fitness == full.best_fitness
+
+
+def test_a_trainer_stored_under_its_earlier_name_is_found_where_it_moved():
+    from forge.execution.jobs import resolve_callable
+    from forge.testing import synthetic
+
+    assert resolve_callable("forge.execution.synthetic:train") is synthetic.train
+    assert resolve_callable(TRAINER) is synthetic.train

@@ -32,7 +32,7 @@ def test_forge_island_with_a_real_prior_and_learner(tmp_path):
           "--islands", "1", "--budget", "200", "--seed", "1", "--set", "adapt.eval_episodes=1",
           "--set", "adapt.relabel_size=1000", "--out", str(run))
     store = RunStore(run)
-    assert store.read_state()["status"] == "finished"
+    assert store.read_state().status == "finished"
     for ident in store.individual_ids():
         r = store.read_result(ident)
         assert r["error"] is None, r["error"]
@@ -40,7 +40,7 @@ def test_forge_island_with_a_real_prior_and_learner(tmp_path):
         assert Checkpoint.load(store.ind(ident) / "checkpoint").kind == "forge-sf"
     child = store.read_lineage("g01-c00")
     assert child["init_from"] in ("g00-c00", "g00-c01")
-    costs = store.read_state()["costs"]
+    costs = store.read_state().costs
     assert costs["pretraining_env_steps"] == 1000 and costs["total_env_steps"] == 1000 + 4 * 200
     stats = json.loads((store.ind("g00-c00") / "component_stats.json").read_text())
     assert stats  # the learner's per-component statistics reached the store (and the next prompt)

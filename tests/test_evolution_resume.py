@@ -28,7 +28,7 @@ def _designer() -> str:
 ARGS = [
     "evolve", "--task", "cheetah-run", "--designer", _designer(), "--generations", "3", "--population", "4",
     "--islands", "2", "--capacity", "3", "--budget", "200", "--seed", "11",
-    "--set", "trainer=forge.execution.synthetic:train", "--set", "adapt.work_per_step=10",
+    "--set", "trainer=forge.testing.synthetic:train", "--set", "adapt.work_per_step=10",
     "--set", "migration_prob=0.5",
 ]
 
@@ -60,7 +60,7 @@ def snapshot(run: Path) -> dict:
         r = store.read_result(i)
         results[i] = (round(r["fitness"], 12), r["error"], store.reward_source(i), store.read_lineage(i))
     gens = [{k: g[k] for k in ("children", "database", "migration", "best")} for g in store.read_generations()]
-    return {"database": state["database"], "results": results, "generations": gens,
+    return {"database": state.database.to_dict(), "results": results, "generations": gens,
             "winner": store.read_winning_lineage()}
 
 
@@ -138,11 +138,10 @@ def test_ctrl_c_or_sigterm_stops_cleanly_and_resume_finishes(tmp_path, stop):
     assert p.returncode == 130, out
     text = " ".join(out.split())
     assert "forge resume" in text and f"stopped by {named}" in text
-    state = store.read_state()
-    assert state["status"] == "interrupted"
+    assert store.read_state().status == "interrupted"
     assert all(store.read_result(i)["error"] is None for i in store.finished_ids())  # the stop failed nobody
     finished(forge("resume", str(run)))
-    assert store.read_state()["status"] == "finished" and len(store.finished_ids()) == 12
+    assert store.read_state().status == "finished" and len(store.finished_ids()) == 12
 
 
 @pytest.mark.slow
@@ -161,5 +160,5 @@ def test_sigterm_stops_a_run_on_ray_cleanly(tmp_path):
     out, _ = p.communicate(timeout=120)
     assert p.returncode == 130, out
     assert "stopped by SIGTERM" in " ".join(out.split())
-    assert store.read_state()["status"] == "interrupted"
+    assert store.read_state().status == "interrupted"
     assert all(store.read_result(i)["error"] is None for i in store.finished_ids())

@@ -9,12 +9,13 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
+from forge.adapt.config import AdaptConfig  # noqa: E402
 from forge.evolution.config import EvolutionConfig, ExecutorConfig, RunConfig  # noqa: E402
 from forge.evolution.loop import run_evolution  # noqa: E402
 from forge.evolution.store import RunStore  # noqa: E402
 from forge.execution import CandidateJob  # noqa: E402
 from forge.execution.ray_executor import RayExecutor  # noqa: E402
-from forge.execution.synthetic import TRAINER, SyntheticDesigner, reward_source  # noqa: E402
+from forge.testing.synthetic import TRAINER, SyntheticDesigner, reward_source  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +28,7 @@ def local_ray():
 @pytest.mark.slow
 def test_ray_tasks_run_candidates_and_contain_failures(local_ray):
     jobs = [CandidateJob(id=f"j{i}", task="cheetah-run", reward_source=reward_source(0.2 * i), budget=40,
-                         learner="forge-sf", seed=i, adapt_config={}, uses_prior=False) for i in range(4)]
+                         learner="forge-sf", seed=i, adapt_config=AdaptConfig(), uses_prior=False) for i in range(4)]
     jobs.append(dataclasses.replace(jobs[0], id="crash", reward_source=reward_source(0.1, "synthetic: crash")))
     jobs.append(dataclasses.replace(jobs[0], id="hang", reward_source=reward_source(0.1, "synthetic: hang")))
     results, events = {}, []

@@ -17,7 +17,7 @@ from ray.cluster_utils import Cluster  # noqa: E402
 from forge.evolution.config import EvolutionConfig, ExecutorConfig, RunConfig  # noqa: E402
 from forge.evolution.loop import run_evolution  # noqa: E402
 from forge.evolution.store import RunStore  # noqa: E402
-from forge.execution.synthetic import TRAINER, SyntheticDesigner  # noqa: E402
+from forge.testing.synthetic import TRAINER, SyntheticDesigner  # noqa: E402
 
 from helpers import InProcessExecutor  # noqa: E402
 
@@ -25,7 +25,7 @@ from helpers import InProcessExecutor  # noqa: E402
 def config(address: str | None, kind: str = "ray", work: int = 400) -> RunConfig:
     # work only makes each candidate last long enough (about two seconds) to be caught mid-training;
     # the synthetic fitness does not depend on it
-    return RunConfig(task="cheetah-run", designer="synthetic", trainer=TRAINER, adapt={"work_per_step": work},
+    return RunConfig(task="cheetah-run", designer="synthetic", trainer=TRAINER, trainer_options={"work_per_step": work},
                      evolution=EvolutionConfig(generations=2, population=4, islands=2, budget=60, seed=4),
                      executor=ExecutorConfig(kind=kind, ray_address=address))
 

@@ -16,6 +16,7 @@ from ray.cluster_utils import Cluster  # noqa: E402
 
 from forge.cli import build_app  # noqa: E402
 from forge.evolution.config import EvolutionConfig, ExecutorConfig, RunConfig  # noqa: E402
+from forge.adapt.config import AdaptConfig  # noqa: E402
 from forge.evolution.loop import run_evolution  # noqa: E402
 from forge.evolution.store import RunStore  # noqa: E402
 from forge.tasks import unregister  # noqa: E402
@@ -55,7 +56,7 @@ def test_real_learner_task_file_and_its_package_on_two_nodes(tmp_path, monkeypat
     def config(kind: str, address: str | None = None) -> RunConfig:
         return RunConfig(
             task="file-cheetah", prior=str(prior), designer="mutate", task_files=(str(task_file),),
-            adapt={"eval_episodes": 1, "relabel_size": 500, "batch_size": 64, "torch_threads": 1},
+            adapt=AdaptConfig.from_preset("cpu", eval_episodes=1, relabel_size=500, batch_size=64, torch_threads=1),
             evolution=EvolutionConfig(generations=2, population=2, islands=1, budget=150, seed=0),
             executor=ExecutorConfig(kind=kind, ray_address=address, py_modules=(str(package),) if kind == "ray" else ()),
         )

@@ -9,16 +9,17 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
+from forge.adapt.config import AdaptConfig  # noqa: E402
 from forge.execution import CandidateJob  # noqa: E402
 from forge.execution.ray_executor import RayExecutor  # noqa: E402
-from forge.execution.synthetic import TRAINER, reward_source, train  # noqa: E402
+from forge.testing.synthetic import TRAINER, reward_source, train  # noqa: E402
 
 
 def test_a_worker_lost_mid_candidate_is_retried_and_a_raising_reward_is_not(tmp_path):
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         base = CandidateJob(id="plain", task="cheetah-run", reward_source=reward_source(0.4), budget=40,
-                            learner="forge-sf", seed=3, adapt_config={}, uses_prior=False)
+                            learner="forge-sf", seed=3, adapt_config=AdaptConfig(), uses_prior=False)
         flag = tmp_path / "lost-once"
         jobs = [
             base,
@@ -79,7 +80,7 @@ def test_a_task_never_blocks_on_ray_while_it_holds_its_cpu(monkeypatch):
     monkeypatch.setattr(ray, "get", no_blocking)
     monkeypatch.setattr(ray, "wait", no_blocking)
     job = CandidateJob(id="c", task="cheetah-run", reward_source=reward_source(0.3), budget=40,
-                       learner="forge-sf", seed=1, adapt_config={}, uses_prior=False)
+                       learner="forge-sf", seed=1, adapt_config=AdaptConfig(), uses_prior=False)
     payload = ray_executor._task_body(job, TRAINER, None, Events, 1)
     assert payload["worker_node"] == "node-a" and sent[0] == ("start", "c", 0)
     assert blocked == []

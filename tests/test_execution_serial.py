@@ -6,15 +6,16 @@ import os
 
 import numpy as np
 
+from forge.adapt.config import AdaptConfig
 from forge.adapt.checkpoint import Checkpoint
 from forge.execution import CandidateJob, SerialExecutor, make_executor
 from forge.execution.jobs import payload_to_result, result_to_payload, run_job
-from forge.execution.synthetic import TRAINER, reward_source, train
+from forge.testing.synthetic import TRAINER, reward_source, train
 
 
 def job(ident: str, src: str, init: bytes | None = None, budget: int = 50) -> CandidateJob:
     return CandidateJob(id=ident, task="cheetah-run", reward_source=src, budget=budget, learner="forge-sf",
-                        seed=1, adapt_config={}, init=init, uses_prior=False)
+                        seed=1, adapt_config=AdaptConfig(), init=init, uses_prior=False)
 
 
 def test_crash_hang_and_exception_cost_only_their_candidate():

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import pytest
 
+from forge.adapt.config import AdaptConfig
 from forge import tasks
 from forge.errors import ConfigError
 from forge.execution import jobs
 from forge.execution.jobs import CandidateJob, run_job, task_file_payload
-from forge.execution.synthetic import TRAINER, reward_source
+from forge.testing.synthetic import TRAINER, reward_source
 
 TASK_FILE = (
     "import numpy as np\n"
@@ -23,7 +24,7 @@ TASK_FILE = (
 
 def _job(name: str, files) -> CandidateJob:
     return CandidateJob(id="c", task=name, reward_source=reward_source(0.3), budget=20, learner="forge-sf",
-                        seed=0, adapt_config={}, uses_prior=False, task_files=files)
+                        seed=0, adapt_config=AdaptConfig(), uses_prior=False, task_files=files)
 
 
 def test_a_worker_without_the_file_loads_the_text_the_job_carries(tmp_path, monkeypatch):

@@ -19,7 +19,7 @@ from forge.experiment import ExperimentIncomplete, ExperimentSpec, ExperimentSto
 from forge.experiment.results import collect, cost_rows, final_scores, generation_curves
 from forge.experiment.spec import parse_seeds, parse_variants, split_label
 
-TINY = ("designer=synthetic", "trainer=forge.execution.synthetic:train", "generations=2", "population=3",
+TINY = ("designer=synthetic", "trainer=forge.testing.synthetic:train", "generations=2", "population=3",
         "islands=2", "capacity=3", "budget=50")
 
 
@@ -138,7 +138,7 @@ def test_experiment_runs_every_cell_as_a_run_directory_and_aggregates(tmp_path):
     assert [s.status for s in states] == ["finished"] * 4
     for s in states:
         run = RunStore(root / s.cell.path)
-        assert run.read_state()["status"] == "finished" and len(run.read_generations()) == 2
+        assert run.read_state().status == "finished" and len(run.read_generations()) == 2
     _, results = collect(root)
     scores = final_scores(results)
     assert set(scores) == {"forge-island", "r10"} and all(len(v) == 2 for v in scores.values())
@@ -181,7 +181,7 @@ def test_a_failing_cell_is_recorded_and_the_others_finish(tmp_path, monkeypatch)
 
     monkeypatch.setattr(loop, "run_evolution", crashes_in_one_cell)
     both = spec(methods=("revolve-auto", "prior-only"), seeds=(0,),
-                settings=(TINY[0], *TINY[2:], "trainer=forge.execution.synthetic:train"))
+                settings=(TINY[0], *TINY[2:], "trainer=forge.testing.synthetic:train"))
     with pytest.raises(ExperimentIncomplete, match="prior-only/default/seed-0"):
         run_experiment(both, root)
     by = {s.cell.path: s for s in cell_states(root)}
@@ -195,7 +195,7 @@ def test_a_cell_that_cannot_start_stops_the_experiment_before_any_cell_runs(tmp_
     cell before the first one trains: one sentence naming the cell, nothing run."""
     root = tmp_path / "E"
     bad = spec(methods=("revolve-auto", "prior-only"), seeds=(0,), prior=str(tmp_path / "missing-prior"),
-               settings=(TINY[0], *TINY[2:], "revolve-auto:trainer=forge.execution.synthetic:train"))
+               settings=(TINY[0], *TINY[2:], "revolve-auto:trainer=forge.testing.synthetic:train"))
     with pytest.raises(ConfigError, match="cell prior-only/default/seed-0: prior .* does not exist"):
         run_experiment(bad, root)
     assert not (root / "revolve-auto").exists()

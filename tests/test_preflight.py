@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from forge.cli import build_app
 
-SYN = ["--set", "trainer=forge.execution.synthetic:train"]
+SYN = ["--set", "trainer=forge.testing.synthetic:train"]
 
 
 @pytest.fixture(scope="module")
@@ -172,7 +172,7 @@ def test_resume_names_a_damaged_parent_checkpoint(tmp_path):
     """A run stopped in generation 1 whose parent checkpoint was then damaged: resume says which."""
     from forge.evolution import build_run_config
     from forge.evolution.loop import RunInterrupted, run_evolution
-    from forge.execution.synthetic import SyntheticDesigner
+    from forge.testing.synthetic import SyntheticDesigner
 
     from helpers import InProcessExecutor
 

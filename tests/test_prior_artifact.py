@@ -16,9 +16,9 @@ from forge.prior.artifact import NETWORKS
 def test_presets_and_overrides():
     cpu, paper = PriorConfig.from_preset("cpu"), PriorConfig.from_preset("paper")
     assert (cpu.hidden_dim, cpu.batch_size, cpu.feature_dim) == (256, 256, 50)
-    assert (paper.hidden_dim, paper.batch_size, paper.lr, paper.phi_lr, paper.sf_tau, paper.gamma, paper.train_steps) == (
+    assert (paper.hidden_dim, paper.batch_size, paper.lr, paper.phi.lr, paper.sf_tau, paper.gamma, paper.train_steps) == (
         1024, 1024, 1e-4, 5e-4, 0.01, 0.98, 1_000_000)
-    assert paper.phi_tau == 0.005 and paper.p_future_goal == 0.625 and paper.seed_steps == 4000
+    assert paper.phi.tau == 0.005 and paper.phi.p_future_goal == 0.625 and paper.explore.seed_steps == 4000
     assert PriorConfig.from_preset("cpu", batch_size=64).batch_size == 64
     assert PriorConfig().preset == "cpu" and paper.preset == "paper"  # the field is a name, not the constructor
     assert cpu.with_strings(["lr=0.001", "train_steps=5", "device=cpu"]).lr == 0.001
@@ -28,8 +28,8 @@ def test_presets_and_overrides():
         PriorConfig.from_preset("cpu", hiden_dim=3)
     with pytest.raises(ConfigError, match="setting batch_size must be a whole number, got 'big'"):
         cpu.with_strings(["batch_size=big"])
-    assert cpu.with_strings(["phi_lr=1e-4", "expectile=1"]).phi_lr == 1e-4  # exponent notation is a number
-    assert isinstance(cpu.with_strings(["expectile=1"]).expectile, float)
+    assert cpu.with_strings(["phi.lr=1e-4", "phi.expectile=1"]).phi.lr == 1e-4  # exponent notation is a number
+    assert isinstance(cpu.with_strings(["phi.expectile=1"]).phi.expectile, float)
     with pytest.raises(ConfigError):
         PriorConfig.from_preset("cpu", gamma=1.0)
     with pytest.raises(ConfigError, match="batch_size"):
@@ -39,8 +39,22 @@ def test_presets_and_overrides():
     with pytest.raises(ConfigError, match="unknown prior setting"):
         PriorConfig.from_dict({**cpu.to_dict(), "hiden_dim": 3})
     assert PriorConfig.from_dict({**cpu.to_dict(), "extra": {}}) == cpu  # a key older priors held
-    legacy = {k: v for k, v in cpu.to_dict().items() if k not in ("phi_bound_targets", "phi_loss")}
-    assert PriorConfig.from_dict(legacy).phi_bound_targets == 0  # made before targets were bounded
+    # a prior written before the settings were grouped records them by flat names, and without the
+    # settings added since: it reads back as it was made
+    flat = {"preset": "cpu", "seed": 2, "explore_steps": 900, "seed_steps": 300, "rnd_hidden": 64, "obs_clip": 4.0,
+            "phi_lr": 1e-3, "expectile": 0.7, "phi_hidden_dim": 64, "explore_truncate_stuck": 1}
+    old = PriorConfig.from_dict(flat)
+    assert (old.explore.steps, old.explore.seed_steps, old.rnd.hidden, old.rnd.obs_clip) == (900, 300, 64, 4.0)
+    assert (old.phi.lr, old.phi.expectile, old.phi.hidden_dim, old.explore.truncate_stuck) == (1e-3, 0.7, 64, 1)
+    assert old.phi.bound_targets == 0 and old.phi.loss == "mse"  # made before targets were bounded
+    assert old.explore.episode_steps == 0 and old.explore.restart_prob == 0.0
+    # new settings are named by path everywhere; the flat names still work in replace and --set
+    assert cpu.replace(**{"explore.steps": 5}) == cpu.replace(explore_steps=5) == cpu.with_strings(["explore_steps=5"])
+    assert cpu.flat()["explore.steps"] == 30_000 and cpu.to_dict()["explore"]["steps"] == 30_000
+    with pytest.raises(ConfigError, match="unknown prior setting.*explore.stepz"):
+        cpu.with_strings(["explore.stepz=5"])
+    with pytest.raises(ConfigError, match="prior setting explore must be of type ExploreConfig"):
+        PriorConfig(explore={"steps": 5})
     with pytest.raises(Exception):
         cpu.lr = 1.0  # frozen
     assert PriorConfig.from_dict(json.loads(json.dumps(cpu.to_dict()))) == cpu

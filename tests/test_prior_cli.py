@@ -13,7 +13,7 @@ from forge.cli import build_app
 from forge.prior import SkillPrior
 
 runner = CliRunner()
-SMALL = ["--set", "threads=1", "--set", "cov_samples=2000", "--set", "explore_truncate_stuck=0", "--quiet"]  # exact episode counts
+SMALL = ["--set", "threads=1", "--set", "cov_samples=2000", "--set", "explore.truncate_stuck=0", "--quiet"]  # exact episode counts
 
 
 def invoke(*args: str):
@@ -37,7 +37,7 @@ def test_pretrain_writes_a_loadable_prior(cheetah_prior):
     assert m["observation_layout"]["root_x_velocity"] == [8, 9] and "cheetah-run" in m["tasks"]
     assert len(prior.buffer) == 2000 and prior.buffer.num_episodes == 2
     cfg = json.loads((cheetah_prior / "config.json").read_text())
-    assert cfg["preset"] == "cpu" and cfg["explore_steps"] == 2000 and cfg["cov_samples"] == 2000
+    assert cfg["preset"] == "cpu" and cfg["explore"]["steps"] == 2000 and cfg["cov_samples"] == 2000
     obs = torch.as_tensor(np.asarray(prior.buffer.observations[:5]))
     assert prior.features(obs).shape == (5, 50)
     assert prior.act(obs[0].numpy(), np.ones(50, np.float32)).shape == (6,)
@@ -70,7 +70,7 @@ def test_changed_exploration_settings_are_refused(cheetah_prior):
     (cheetah_prior / "manifest.json").rename(cheetah_prior / "manifest.bak")
     try:
         res = invoke("pretrain", "--embodiment", "cheetah", "--explore-steps", "3000", "--out", str(cheetah_prior), *SMALL)
-        assert res.exit_code == 2 and "different settings (explore_steps)" in res.output
+        assert res.exit_code == 2 and "different settings (explore.steps)" in res.output
         # the TD3 explorer's target smoothing is an exploration setting too, though it has no explore_ prefix
         res = invoke("pretrain", "--embodiment", "cheetah", "--explore-steps", "2000", "--out", str(cheetah_prior),
                      "--set", "noise_std=0.1", *SMALL)

@@ -58,9 +58,10 @@ def test_a_few_hundred_steps_record_health_and_coverage_shows_it(tmp_path, monke
     """A short real pretraining with the growth limit set below what any training shows: the run
     warns, the manifest says unhealthy, forge coverage prints it."""
     monkeypatch.setattr(H, "LOSS_GROWTH_LIMIT", 1.0001)
-    config = PriorConfig.from_preset("cpu", explore_steps=1000, seed_steps=1000, train_steps=300, threads=1,
-                                     hidden_dim=64, phi_hidden_dim=64, explore_hidden_dim=64, rnd_hidden=64,
-                                     rnd_out=32, cov_samples=500, batch_size=64, explore_truncate_stuck=0)
+    config = PriorConfig.from_preset("cpu", train_steps=300, threads=1, hidden_dim=64, cov_samples=500, batch_size=64,
+                                     **{"explore.steps": 1000, "explore.seed_steps": 1000, "phi.hidden_dim": 64,
+                                        "explore.hidden_dim": 64, "rnd.hidden": 64, "rnd.out": 32,
+                                        "explore.truncate_stuck": 0})
     out = tmp_path / "prior"
     with caplog.at_level(logging.WARNING, logger="forge.prior.health"):
         pretrain("cheetah", config, out, progress=False)

@@ -187,9 +187,11 @@ def line_embodiment():
 def test_pretrain_pipeline_on_line(tmp_path, line_embodiment):
     from forge.prior import PriorConfig, SkillPrior, pretrain
 
-    cfg = PriorConfig.from_preset("cpu", explore_steps=600, seed_steps=300, train_steps=120, feature_dim=8, hidden_dim=32,
-                             phi_hidden_dim=32, explore_hidden_dim=32, rnd_hidden=32, rnd_out=16, batch_size=64,
-                             explore_batch_size=64, cov_refresh=50, cov_samples=500, phi_mean_momentum=0.05, threads=1)
+    cfg = PriorConfig.from_preset("cpu", train_steps=120, feature_dim=8, hidden_dim=32, batch_size=64, cov_refresh=50,
+                             cov_samples=500, threads=1,
+                             **{"explore.steps": 600, "explore.seed_steps": 300, "phi.hidden_dim": 32,
+                                "explore.hidden_dim": 32, "rnd.hidden": 32, "rnd.out": 16, "explore.batch_size": 64,
+                                "phi.mean_momentum": 0.05})
     prior = pretrain("test-line", cfg, tmp_path / "prior", progress=False)
     assert len(prior.buffer) == 600 and prior.buffer.num_episodes == 12
     assert prior.manifest["training"]["explore"]["agent_updates"] > 0  # TD3 ran after the seed steps

@@ -47,7 +47,7 @@ def test_forge_pretrain_redirected_to_a_file_writes_progress_lines(tmp_path):
         proc = subprocess.run(
             [sys.executable, "-m", "forge.cli", "pretrain", "--embodiment", "cheetah", "--explore-steps", "1200",
              "--train-steps", "100", "--out", str(tmp_path / "prior"), "--set", "threads=1",
-             "--set", "seed_steps=1000", "--set", "cov_samples=500"],
+             "--set", "explore.seed_steps=1000", "--set", "cov_samples=500"],
             stdout=fh, stderr=subprocess.STDOUT, timeout=600)
     text = log.read_text()
     assert proc.returncode == 0, text

@@ -21,9 +21,9 @@ from forge.prior.pretrain import EXPLORE_DIR, EXPLORE_PARTIAL, METRICS_FILE, TRA
 from forge.prior.exploration import EXPLORE_STATE, _Exploration, explore
 from forge.stopping import Terminated, stop_on_sigterm
 
-TINY = dict(explore_steps=600, seed_steps=300, explore_episode_steps=100, train_steps=120, hidden_dim=32, phi_hidden_dim=32, feature_dim=8,
-            explore_hidden_dim=32, rnd_hidden=32, rnd_out=16, batch_size=32, explore_batch_size=32, cov_samples=200,
-            cov_refresh=25, explore_truncate_stuck=0, threads=1, device="cpu")
+TINY = {"explore.steps": 600, "explore.seed_steps": 300, "explore.episode_steps": 100, "train_steps": 120, "hidden_dim": 32, "phi.hidden_dim": 32, "feature_dim": 8,
+            "explore.hidden_dim": 32, "rnd.hidden": 32, "rnd.out": 16, "batch_size": 32, "explore.batch_size": 32, "cov_samples": 200,
+            "cov_refresh": 25, "explore.truncate_stuck": 0, "threads": 1, "device": "cpu"}
 
 
 def tiny_config(**kw) -> PriorConfig:
@@ -226,8 +226,8 @@ def test_a_crash_loses_only_the_episodes_after_the_last_periodic_checkpoint(buff
     assert (saved["step"], saved["chunks"]) == (500, 2)  # saved at the episode ends past 250 and 500
     resumed, _ = explore("cheetah", tiny_config(), progress=False, device="cpu", checkpoint_dir=directory)
     same_buffers(resumed, buffer)
-    with pytest.raises(ForgeError, match=r"other settings \(explore_noise_std\)"):
-        explore("cheetah", tiny_config(explore_noise_std=0.3), progress=False, device="cpu", checkpoint_dir=directory)
+    with pytest.raises(ForgeError, match=r"other settings \(explore.noise_std\)"):
+        explore("cheetah", tiny_config(**{"explore.noise_std": 0.3}), progress=False, device="cpu", checkpoint_dir=directory)
     (directory / "chunk-00001" / "unit_actions.npy").write_bytes(b"damaged")
     with pytest.raises(ForgeError, match="cannot read the exploration checkpoint.*delete the directory"):
         explore("cheetah", tiny_config(), progress=False, device="cpu", checkpoint_dir=directory)

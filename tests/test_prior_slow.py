@@ -13,7 +13,7 @@ pytestmark = pytest.mark.slow
 def cheetah_prior(tmp_path_factory):
     from forge.prior import PriorConfig, pretrain
 
-    cfg = PriorConfig.from_preset("cpu", explore_steps=10_000, train_steps=3000)
+    cfg = PriorConfig.from_preset("cpu", train_steps=3000, **{"explore.steps": 10_000})
     return pretrain("cheetah", cfg, tmp_path_factory.mktemp("slow") / "cheetah", progress=False)
 
 

@@ -90,7 +90,7 @@ def test_experiment_cells_on_an_unreachable_cluster_fail_clearly_and_lose_nothin
     stand_in(error=ConnectionError("Could not connect"))
     spec = ExperimentSpec(task="cheetah-run", methods=("forge-island",), seeds=(0, 1), cell_workers=2,
                           ray_address="10.0.0.9:6379",
-                          settings=("designer=synthetic", "trainer=forge.execution.synthetic:train", "generations=1",
+                          settings=("designer=synthetic", "trainer=forge.testing.synthetic:train", "generations=1",
                                     "population=2", "islands=1", "capacity=2", "budget=10"))
     with pytest.raises(RayUnavailableError, match="10.0.0.9:6379"):
         run_experiment(spec, tmp_path / "E")

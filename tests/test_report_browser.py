@@ -12,7 +12,7 @@ from forge.studies import replay
 
 from helpers import InProcessExecutor
 
-TINY = ("designer=synthetic", "trainer=forge.execution.synthetic:train", "generations=3", "population=3",
+TINY = ("designer=synthetic", "trainer=forge.testing.synthetic:train", "generations=3", "population=3",
         "islands=2", "capacity=3", "budget=50")
 EXPERIMENT_SECTIONS = {"summary", "methods", "improvement", "curves", "profile", "costs", "cells", "studies"}
 EXPERIMENT_FIGURES = {"fig-final", "fig-generations", "fig-env_steps", "fig-profile"}

@@ -7,7 +7,7 @@ import re
 from typer.testing import CliRunner
 
 from forge.evolution.store import RunStore
-from forge.execution.synthetic import SyntheticDesigner
+from forge.testing.synthetic import SyntheticDesigner
 from forge.report import build_report, fitness_series
 
 from helpers import make_run

@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 from forge.errors import ConfigError
 from forge.evolution.resume import resume_run
 from forge.evolution.store import RunStore
-from forge.execution import synthetic
+from forge.testing import synthetic
 from forge.studies import replay, replay_chains, retrain_best, winning_sequence
 from forge.studies.chains import stage_seed
 
@@ -95,7 +95,7 @@ def test_retrain_best_per_budget(finished_run):
 def test_extending_a_finished_run_equals_running_longer_from_the_start(tmp_path):
     from forge.evolution.config import EvolutionConfig, RunConfig
     from forge.evolution.loop import run_evolution
-    from forge.execution.synthetic import TRAINER, SyntheticDesigner
+    from forge.testing.synthetic import TRAINER, SyntheticDesigner
 
     def cfg(generations):
         return RunConfig(task="cheetah-run", designer="synthetic", trainer=TRAINER,
@@ -118,7 +118,7 @@ def test_cli_replay_and_retrain(tmp_path):
 
     run = tmp_path / "run"
     args = ["evolve", "--task", "cheetah-run", "--designer", "synthetic", "--generations", "2", "--population", "3",
-            "--budget", "20", "--set", "trainer=forge.execution.synthetic:train", "--out", str(run)]
+            "--budget", "20", "--set", "trainer=forge.testing.synthetic:train", "--out", str(run)]
     assert CliRunner().invoke(build_app(), args).exit_code == 0
     r = CliRunner().invoke(build_app(), ["replay", str(run), "--mode", "forward,skip", "--seeds", "0-1"])
     assert r.exit_code == 0, r.output

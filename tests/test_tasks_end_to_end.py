@@ -35,7 +35,7 @@ def test_task_end_to_end(task, tmp_path):
         run = tmp_path / method
         forge("evolve", "--task", task, "--prior", str(prior), "--method", method, *TINY_RUN, "--out", str(run))
         store = RunStore(run)
-        assert store.read_state()["status"] == "finished"
+        assert store.read_state().status == "finished"
         results = [store.read_result(i) for i in store.individual_ids()]
         assert len(results) == 4 and all(r["error"] is None for r in results), [r["error"] for r in results]
         assert all(r["env_steps"] == 150 and r["evaluation"]["mean_length"] > 0 for r in results)

@@ -75,7 +75,7 @@ def ensure_prior(settings: QuickstartSettings, console: Console) -> Path:
         f"prior: none cached yet; pretraining one now (once), the same as\n  {settings.pretrain_command(str(cached))}"
     )
     config = PriorConfig.from_preset(
-        "cpu", explore_steps=settings.explore_steps, train_steps=settings.train_steps, seed=settings.prior_seed
+        "cpu", **{"explore.steps": settings.explore_steps}, train_steps=settings.train_steps, seed=settings.prior_seed
     )
     pretrain(settings.embodiment, config, cached, buffer_variant="rnd", progress=True)
     return cached

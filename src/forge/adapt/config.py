@@ -60,6 +60,11 @@ class AdaptConfig:
     """Fit r ~ phi~^T z + b instead of phi~^T z (see forge.adapt.skill); b moves no action."""
     online_capacity: int = 1_000_000
     """Largest online buffer (a child's own transitions)."""
+    hold_window: int = 100
+    """A training or evaluation episode "holds a pose" (``forge.tasks.holding``) when it lasted this many
+    steps and its last ``hold_window`` observations stayed within ``hold_range`` prior-buffer stds."""
+    hold_range: float = 1.0
+    """See ``hold_window``: how far (in stds of the prior's buffer) an entry may range in a held pose."""
     # SB3 SAC baselines (REvolve-auto, inherit-only)
     sac_lr: float = 3e-4
     """SB3 SAC learning rate."""
@@ -95,6 +100,8 @@ class AdaptConfig:
             require(0.0 < getattr(self, name) < 1.0, f"adapt.{name}", "lie strictly between 0 and 1", getattr(self, name))
         for name in ("tau", "sac_tau"):
             require(0.0 < getattr(self, name) <= 1.0, f"adapt.{name}", "lie in (0, 1]", getattr(self, name))
+        require(self.hold_window >= 2, "adapt.hold_window", "be at least 2", self.hold_window)
+        require(self.hold_range > 0, "adapt.hold_range", "be positive", self.hold_range)
         for name in ("noise_std", "noise_clip", "ridge", "sac_learning_starts"):
             require(getattr(self, name) >= 0, f"adapt.{name}", "be 0 or more", getattr(self, name))
         for name in ("online_capacity", "sac_hidden"):

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import copy
 import time
-from enum import IntEnum
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -33,6 +32,7 @@ from forge.prior.networks import (
     actor_only_step, make_adam, polyak_params, sf_td_targets, smoothed_target_action,
 )
 from forge.tasks import TaskSpec
+from forge.tasks.holding import holds_pose
 
 if TYPE_CHECKING:  # signatures only: the prior package imports torch and gymnasium
     from forge.prior.artifact import SkillPrior
@@ -93,14 +93,34 @@ def relabel_prior(
 
 
 
-class Stat(IntEnum):
-    """Slots of the running sums one update adds to (a tensor on the device: no sync per step)."""
+class UpdateStats:
+    """The losses of one logging window's updates, summed on the device (reading a device number every
+    step would wait for it) and read once per window by :meth:`window`, which returns their means."""
 
-    PSI_LOSS = 0
-    RESIDUAL_LOSS = 1
-    ACTOR_LOSS = 2
-    ACTOR_UPDATES = 3
-    Q_TD_ERROR = 4
+    def __init__(self, device: str):
+        self._sums = torch.zeros(5, device=device)  # psi, residual, q TD error, actor; actor updates
+        self.updates = 0
+
+    def add_critic(self, psi_loss: torch.Tensor, residual_loss: torch.Tensor | None, q_td_error: torch.Tensor) -> None:
+        self._sums[0] += psi_loss
+        if residual_loss is not None:
+            self._sums[1] += residual_loss
+        self._sums[2] += q_td_error
+        self.updates += 1
+
+    def add_actor(self, actor_loss: torch.Tensor) -> None:
+        self._sums[3] += actor_loss
+        self._sums[4] += 1
+
+    def window(self) -> dict[str, float]:
+        """The window's mean losses (psi, residual, Q TD error per update; actor per actor update); resets."""
+        psi, residual, q_td, actor, actor_updates = self._sums.tolist()
+        n = max(self.updates, 1)
+        out = {"psi_loss": psi / n, "residual_loss": residual / n, "actor_loss": actor / max(actor_updates, 1),
+               "q_td_error": q_td / n}
+        self._sums.zero_()
+        self.updates = 0
+        return out
 
 class OnlineBuffer:
     """Preallocated ring buffer written in place, one row per env step."""
@@ -198,8 +218,8 @@ class SFFineTuner:
             return [col.index_select(0, idx_on) for col in columns[0]]
         return [torch.cat([cols[k].index_select(0, idx) for cols, idx in zip(columns, rows)]) for k in range(6)]
 
-    def update(self, online: OnlineBuffer, stats: torch.Tensor) -> None:
-        cfg, d = self.cfg, self.d
+    def update(self, online: OnlineBuffer, stats: UpdateStats) -> None:
+        cfg = self.cfg
         obs, action, next_obs, phi_next, reward, not_done = self._batch(online)
         z, z_hat = self.fit.z, self.fit.z_hat  # one skill for the whole batch: folded into the first layers
         with torch.no_grad():
@@ -207,34 +227,46 @@ class SFFineTuner:
             # psi's targets and, against the true reward r, the residual's and the value's the actor follows
             targets = sf_td_targets(self.sf_target(next_obs, next_action, z_hat), phi_next, not_done, cfg.gamma, z,
                                     reward=reward, residual=cfg.residual_critic)
-        out = self.sf(obs, action, z_hat)
-        psi_loss = (out[..., :d] - targets.psi).pow(2).sum(-1).mean()
-        loss = psi_loss
+        pred = self.sf.heads(obs, action, z_hat)
+        psi_loss = (pred.psi - targets.psi).pow(2).sum(-1).mean()
+        loss, res_loss = psi_loss, None
         if cfg.residual_critic:
             # psi (summed over d feature dims) and the scalar residual live in different units; each
             # is divided by a running mean of its own size so the shared trunk serves both.
-            res_loss = (out[..., d] - targets.residual).pow(2).mean()
+            res_loss = (pred.residual - targets.residual).pow(2).mean()
             scale = self._loss_scale
             scale.lerp_(torch.stack([psi_loss.detach(), res_loss.detach()]), 0.01 if self.updates else 1.0)
             loss = psi_loss / scale[0].clamp_min(1e-8) + cfg.residual_weight * res_loss / scale[1].clamp_min(1e-8)
-            stats[Stat.RESIDUAL_LOSS] += res_loss.detach()
         self.sf_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.sf_opt.step()
-        stats[Stat.PSI_LOSS] += psi_loss.detach()
         with torch.no_grad():
-            q_pred = out[..., :d] @ z + (out[..., d] if cfg.residual_critic else 0.0)
-            stats[Stat.Q_TD_ERROR] += (q_pred - targets.q).pow(2).mean()
+            q_pred = pred.psi @ z + (pred.residual if cfg.residual_critic else 0.0)
+            stats.add_critic(psi_loss.detach(), None if res_loss is None else res_loss.detach(),
+                             (q_pred - targets.q).pow(2).mean())
 
         self.updates += 1
         if cfg.train_actor and self.updates % cfg.actor_delay == 0:
             q = self.sf.value(obs, self.actor(obs, z_hat), z_hat, z, residual=cfg.residual_critic)
             actor_loss = -q.min(0).values.mean()
             actor_only_step(self.actor_opt, actor_loss, self._actor_params)
-            stats[Stat.ACTOR_LOSS] += actor_loss.detach()
-            stats[Stat.ACTOR_UPDATES] += 1
+            stats.add_actor(actor_loss.detach())
             polyak_params(*self._polyak_actor, cfg.tau)
         polyak_params(*self._polyak_sf, cfg.tau)
+
+    def pose_scale(self) -> np.ndarray:
+        """The observation spread a held pose is measured against: the prior buffer's std per entry."""
+        return self.actor.obs_scale.detach().cpu().numpy()
+
+    def _held_pose(self, online: OnlineBuffer, length: int) -> bool:
+        """Whether the episode that just ended (its last rows in ``online``) held a pose (one copy of at
+        most ``hold_window`` rows per episode; nothing per step)."""
+        window = self.cfg.hold_window
+        if length < window:
+            return False
+        rows = torch.arange(online.pos - window, online.pos, device=online.next_obs.device) % online.capacity
+        return holds_pose(online.next_obs.index_select(0, rows).cpu().numpy(), self.pose_scale(), window,
+                          self.cfg.hold_range)
 
     def refit(self, online: OnlineBuffer, start: int, stop: int) -> None:
         if stop > start:
@@ -248,14 +280,14 @@ class SFFineTuner:
         scale = self.scale
         online = OnlineBuffer(min(budget, cfg.online_capacity), task.obs_dim, task.act_dim, self.d, device)
         learning_starts = min(cfg.batch_size, max(budget // 10, 1))
-        stats = torch.zeros(len(Stat), device=device)  # summed on the device, read once per 1000 steps
+        stats = UpdateStats(device)  # summed on the device, read once per 1000 steps
         episodes: list[dict[str, float]] = []
         curve: list[dict[str, float]] = []
         fits: list[dict[str, float]] = [dict(self.initial_fit, env_steps=0)]
         obs_np, _ = env.reset(seed=self.seed)
         obs = torch.as_tensor(obs_np, dtype=torch.float32, device=device)
         ep_return, ep_len, last_fit = 0.0, 0, 0
-        start, window_start, window_updates = time.perf_counter(), time.perf_counter(), 0
+        start = window_start = time.perf_counter()
         for step in range(1, budget + 1):
             a = self.act(obs, noise=True)
             env_action = scale.to_env(a.cpu().numpy())
@@ -269,31 +301,23 @@ class SFFineTuner:
             ep_len += 1
             if terminated or truncated:
                 self.reward.end_episode()
-                episodes.append({"env_steps": step, "return": ep_return, "length": ep_len})
+                episodes.append({"env_steps": step, "return": ep_return, "length": ep_len,
+                                 "held_pose": self._held_pose(online, ep_len)})
                 next_np, _ = env.reset()
                 next_obs = torch.as_tensor(next_np, dtype=torch.float32, device=device)
                 ep_return, ep_len = 0.0, 0
             obs = next_obs
             if step >= learning_starts:
                 self.update(online, stats)
-                window_updates += 1
             if step % cfg.refit_every == 0 and online.size == online.pos:  # ring not wrapped yet
                 self.refit(online, last_fit, online.size)
                 last_fit = online.size
                 fits.append(dict(self.fit.to_dict(), env_steps=step))
             if step % 1000 == 0 or step == budget:
-                values = stats.tolist()
                 now = time.perf_counter()
-                curve.append({
-                    "env_steps": step,
-                    "psi_loss": values[Stat.PSI_LOSS] / max(window_updates, 1),
-                    "residual_loss": values[Stat.RESIDUAL_LOSS] / max(window_updates, 1),
-                    "actor_loss": values[Stat.ACTOR_LOSS] / max(values[Stat.ACTOR_UPDATES], 1),
-                    "q_td_error": values[Stat.Q_TD_ERROR] / max(window_updates, 1),
-                    "steps_per_s": 1000 / max(now - window_start, 1e-9) if step % 1000 == 0 else None,
-                })
-                stats.zero_()
-                window_start, window_updates = now, 0
+                curve.append({"env_steps": step, **stats.window(),
+                              "steps_per_s": 1000 / max(now - window_start, 1e-9) if step % 1000 == 0 else None})
+                window_start = now
             if progress is not None:
                 progress(1)
         if ep_len:
@@ -311,6 +335,7 @@ class SFFineTuner:
             "steps_per_s": budget / max(wall, 1e-9),
             "offline_rows": len(self.offline),
             "offline_per_batch": self.n_off,
+            "held_episodes": sum(bool(e["held_pose"]) for e in episodes),
             "start": self.start,
         }
         return FineTuneResult(actor=self.actor, sf=self.sf, fit=self.fit, metrics=metrics)

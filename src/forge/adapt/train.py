@@ -80,7 +80,9 @@ def train_candidate(
 
             model, checkpoint, metrics = train_sac(task, reward, init, budget, config, seed, device, counting)
             policy = sac_policy(model)
-        result = evaluate(task, policy, config.eval_episodes, seed=config.eval_seed)
+        scale = prior.actor.obs_scale.detach().cpu().numpy() if prior is not None else None
+        result = evaluate(task, policy, config.eval_episodes, seed=config.eval_seed, pose_scale=scale,
+                          hold_window=config.hold_window, hold_range=config.hold_range)
     except RewardError as exc:
         return CandidateResult.failure(
             f"reward failed during training: {exc}\n{exc.details}".strip(), time.perf_counter() - start, steps_done

@@ -52,7 +52,7 @@ def register(app: typer.Typer) -> None:
         from forge.evolution.view import RichObserver
 
         def go() -> None:
-            from forge.evolution.config import build_run_config
+            from forge.evolution.settings import build_run_config
 
             cfg = build_run_config(
                 task=task, prior=prior, method=method, designer=designer, reward_files=reward_file,

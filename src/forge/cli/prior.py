@@ -41,7 +41,7 @@ def register(app: typer.Typer) -> None:
         from forge.prior.artifact import manifest_env_steps
 
         def run() -> None:
-            given = {k: v for k, v in dict(explore_steps=explore_steps, train_steps=train_steps, seed=seed, device=device).items() if v is not None}
+            given = {k: v for k, v in {"explore.steps": explore_steps, "train_steps": train_steps, "seed": seed, "device": device}.items() if v is not None}
             cfg = PriorConfig.from_preset(preset).with_strings(list(overrides or [])).replace(**given)
             demos, episodes, provenance = expert, expert_episodes, None
             if expert and "expert" not in buffer:

@@ -11,7 +11,8 @@ designer, a Ray address meaning the Ray executor); a ``RunConfig`` made directly
 defaults as they are.
 """
 
-from forge.evolution.config import EvolutionConfig, ExecutorConfig, RunConfig, build_run_config, resolve_config
+from forge.evolution.config import EvolutionConfig, ExecutorConfig, RunConfig
+from forge.evolution.settings import build_run_config, resolve_config
 from forge.evolution.database import Database, Member
 from forge.evolution.loop import Evolution, LoopObserver, RunInterrupted, RunOutcome, run_evolution
 from forge.evolution.planning import ChildPlan, plan_generation, select

@@ -26,7 +26,7 @@ def build_designer(config: RunConfig, store: RunStore) -> RewardDesigner:
     or the environment caps it, works on all of a generation's initial rewards at once."""
     no_fitness = not config.method.show_fitness
     if config.designer == "synthetic":
-        from forge.execution.synthetic import SyntheticDesigner
+        from forge.testing.synthetic import SyntheticDesigner
 
         return SyntheticDesigner(no_fitness=no_fitness)  # type: ignore[return-value]
     from forge.designers import make_designer

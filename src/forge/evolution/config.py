@@ -1,8 +1,8 @@
-"""Run configuration: frozen dataclasses, a YAML file, ``--set key=value`` overrides.
+"""Run configuration: frozen dataclasses, validated when made and never rewritten afterwards.
 
 A run directory records the fully resolved configuration (``config.json`` and ``config.yaml``), so
 ``forge resume RUN`` needs nothing but the directory, and a reader can see every value that was used.
-Precedence, lowest first: dataclass defaults < ``--config FILE.yaml`` < explicit CLI options < ``--set``.
+Settings from files and the command line are merged in :mod:`forge.evolution.settings`.
 """
 
 from __future__ import annotations
@@ -11,12 +11,10 @@ import dataclasses
 import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
-
-import yaml
+from typing import TYPE_CHECKING, Any, Mapping
 
 from forge.errors import ConfigError
-from forge.fields import check_field_types, parse_assignment, require, scalar
+from forge.fields import check_field_types, require
 from forge.evolution.methods import DEFAULT_METHOD, get_method
 
 from forge.execution.jobs import DEFAULT_TRAINER
@@ -106,7 +104,8 @@ class ExecutorConfig:
             raise ConfigError(f"executor.infra_retries must be 0 or more, got {self.infra_retries}")
         if self.cpus_per_candidate <= 0 or self.gpus_per_candidate < 0:
             raise ConfigError("executor.cpus_per_candidate must be positive and gpus_per_candidate non-negative")
-        object.__setattr__(self, "py_modules", tuple(str(m) for m in (self.py_modules or ())))
+        if not isinstance(self.py_modules, tuple) or not all(isinstance(m, str) for m in self.py_modules):
+            raise ConfigError(f"executor.py_modules must be a tuple of folder paths (str), got {self.py_modules!r}")
         for folder in self.py_modules:
             if not Path(folder).is_dir():
                 raise ConfigError(f"executor.py_modules: {folder} is not a folder; list package folders to ship to Ray workers")
@@ -119,12 +118,14 @@ class ExecutorConfig:
 class RunConfig:
     """Everything a run needs; JSON-serialisable so it is stored in the run directory.
 
-    ``adapt`` is the FORGE learner's resolved :class:`~forge.adapt.config.AdaptConfig` (the
-    ``adapt_preset`` with the run's overrides) and ``llm`` an
-    :class:`~forge.designers.llm_config.LLMConfig`; both accept a mapping of settings and are
-    validated here, so a misspelt or invalid ``--set adapt.lrr=...`` fails before anything runs.
-    ``llm`` is stored unresolved: a field left None comes from the ``FORGE_LLM_*`` environment of the
-    machine that runs or resumes the run (an API key never enters a run directory).
+    ``adapt`` is the FORGE learner's :class:`~forge.adapt.config.AdaptConfig` (None: the
+    ``adapt_preset``'s own values) and ``llm`` an :class:`~forge.designers.llm_config.LLMConfig`
+    (None: every field from the environment). A config is never rewritten once made: settings given
+    as mappings (a config file, ``--set adapt.lr=...``) become these types in :meth:`from_dict`,
+    which :func:`build_run_config` goes through, so a misspelt or invalid ``--set adapt.lrr=...``
+    fails before anything runs. ``llm`` is stored unresolved: a field left None comes from the
+    ``FORGE_LLM_*`` environment of the machine that runs or resumes the run (an API key never enters
+    a run directory).
     """
 
     task: str
@@ -136,7 +137,7 @@ class RunConfig:
     reward_files: tuple[str, ...] = ()
     """The scripted designer's reward files, handed out in order."""
     llm: LLMConfig | None = None
-    """The LLM designer's settings (base_url, model, temperature, ...); None fields: the environment."""
+    """The LLM designer's settings (base_url, model, temperature, ...); None, or None fields: the environment."""
     task_options: Mapping[str, Any] = field(default_factory=dict)
     """Keyword options of the task's factory (e.g. a target speed)."""
     task_files: tuple[str, ...] = ()
@@ -144,10 +145,10 @@ class RunConfig:
     adapt_preset: str = "cpu"
     """The ``AdaptConfig`` preset (cpu | paper) that ``adapt`` starts from."""
     adapt: AdaptConfig | None = None
-    """The FORGE learner's settings; a mapping given here holds overrides of ``adapt_preset``."""
+    """The FORGE learner's settings; None: ``adapt_preset``'s (see :meth:`adapt_config`)."""
     trainer_options: Mapping[str, Any] = field(default_factory=dict)
-    """Free-form settings of a custom ``trainer``. With such a trainer an ``adapt.KEY`` that
-    ``AdaptConfig`` does not know is put here, so ``--set adapt.KEY=...`` reaches it either way."""
+    """Free-form settings of a custom ``trainer``. With such a trainer, :meth:`from_dict` puts here an
+    ``adapt.KEY`` that ``AdaptConfig`` does not know, so ``--set adapt.KEY=...`` reaches it either way."""
     trainer: str = DEFAULT_TRAINER
     """"module:function" with ``train_candidate``'s signature (the FORGE learner by default)."""
     evolution: EvolutionConfig = field(default_factory=EvolutionConfig)
@@ -170,37 +171,27 @@ class RunConfig:
                 f"method {self.evolution.method} fine-tunes a skill prior; pass --prior DIR "
                 "(make one with forge pretrain)"
             )
-        object.__setattr__(self, "trainer_options", dict(self.trainer_options or {}))
-        self._resolve_adapt()
-        self._resolve_llm()
+        _require_type(self.adapt, "adapt", "forge.adapt.config", "AdaptConfig", "AdaptConfig.from_preset('cpu', lr=1e-4)")
+        _require_type(self.llm, "llm", "forge.designers.llm_config", "LLMConfig", "LLMConfig(model='m')")
+        if not isinstance(self.trainer_options, Mapping):
+            raise ConfigError(f"trainer_options must be a mapping of settings, got {self.trainer_options!r}")
+        self.adapt_config()  # the preset exists
 
-    def _resolve_adapt(self) -> None:
+    def adapt_config(self) -> AdaptConfig:
+        """The FORGE learner's settings: ``adapt``, or ``adapt_preset``'s when it is None."""
+        if self.adapt is not None:
+            return self.adapt
         from forge.adapt.config import AdaptConfig
 
-        if isinstance(self.adapt, AdaptConfig):
-            return
-        settings = dict(self.adapt or {})
-        known = {f.name for f in fields(AdaptConfig)}
-        if self.trainer != DEFAULT_TRAINER:  # a custom trainer's own keys are its options
-            extra = {k: settings.pop(k) for k in sorted(set(settings) - known)}
-            object.__setattr__(self, "trainer_options", {**extra, **self.trainer_options})
-        try:
-            adapt = AdaptConfig.from_preset(self.adapt_preset, **settings)
-        except TypeError as exc:
-            raise ConfigError(f"invalid adapt settings {sorted(settings)}: {exc}") from None
-        object.__setattr__(self, "adapt", adapt)
+        return AdaptConfig.from_preset(self.adapt_preset)
 
-    def _resolve_llm(self) -> None:
+    def llm_settings(self) -> LLMConfig:
+        """The LLM designer's settings as given (None fields still to come from the environment)."""
+        if self.llm is not None:
+            return self.llm
         from forge.designers.llm_config import LLMConfig
 
-        if isinstance(self.llm, LLMConfig):
-            return
-        settings = dict(self.llm or {})
-        known = {f.name for f in fields(LLMConfig)}
-        unknown = sorted(set(settings) - known)
-        if unknown:
-            raise ConfigError(f"unknown llm setting(s) {unknown}; known: {sorted(known)}")
-        object.__setattr__(self, "llm", LLMConfig(**settings))
+        return LLMConfig()
 
     def proposals_in_flight(self) -> int:
         """Designer calls a generation keeps in flight: ``propose_workers`` when set, else, for the LLM
@@ -214,7 +205,7 @@ class RunConfig:
             return 1
         from forge.designers.llm_config import ENV_MAX_IN_FLIGHT
 
-        cap = self.llm.max_in_flight or os.environ.get(ENV_MAX_IN_FLIGHT) or self.evolution.population
+        cap = self.llm_settings().max_in_flight or os.environ.get(ENV_MAX_IN_FLIGHT) or self.evolution.population
         try:
             cap = int(cap)
         except ValueError:
@@ -224,40 +215,100 @@ class RunConfig:
     def llm_config(self, **defaults: Any) -> LLMConfig:
         """The resolved ``LLMConfig`` of this run: its own settings, then ``defaults`` (e.g. the run's
         cache folder) for the fields it leaves None, then the environment's ``FORGE_LLM_*`` values."""
-        filled = {k: v for k, v in defaults.items() if getattr(self.llm, k) is None}
-        return dataclasses.replace(self.llm, **filled).resolved()
+        llm = self.llm_settings()
+        filled = {k: v for k, v in defaults.items() if getattr(llm, k) is None}
+        return dataclasses.replace(llm, **filled).resolved()
 
     def trainer_settings(self) -> Any:
-        """What the trainer receives: the ``AdaptConfig`` for the FORGE learner; for a custom trainer a
-        dict of the preset's name, every adapt field and the ``trainer_options``."""
-        if self.trainer == DEFAULT_TRAINER:
-            return self.adapt
-        return {"preset": self.adapt_preset, **self.adapt.to_dict(), **self.trainer_options}
+        """What the trainer receives (:func:`forge.execution.jobs.trainer_argument`): the ``AdaptConfig``
+        for the FORGE learner; for a custom trainer a dict of the preset's name, every adapt field and
+        the ``trainer_options``."""
+        from forge.execution.jobs import trainer_argument
+
+        return trainer_argument(self.trainer, self.adapt_config(), self.adapt_preset, self.trainer_options)
+
+    def job_settings(self) -> dict[str, Any]:
+        """The learner settings every :class:`~forge.execution.jobs.CandidateJob` of this run carries."""
+        return {"adapt_config": self.adapt_config(), "adapt_preset": self.adapt_preset,
+                "trainer_options": dict(self.trainer_options)}
 
     @property
     def method(self):
         return get_method(self.evolution.method)
 
     def to_dict(self) -> dict[str, Any]:
-        return _plain(dataclasses.asdict(self))
+        """Every value the run uses, ``adapt`` and ``llm`` written out in full (None: their defaults)."""
+        out = plain_data(dataclasses.asdict(self))
+        out["adapt"] = plain_data(self.adapt_config().to_dict())
+        out["llm"] = plain_data(dataclasses.asdict(self.llm_settings()))
+        return out
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "RunConfig":
+        """A config from a settings tree (a stored ``config.json``, a config file merged with ``--set``):
+        ``adapt`` and ``llm`` mappings become their typed configs (an ``adapt`` mapping holds overrides
+        of ``adapt_preset``; with a custom trainer the keys ``AdaptConfig`` does not know go to
+        ``trainer_options``), each unknown key a :class:`ConfigError` naming it."""
         d = dict(d)
         unknown = set(d) - {f.name for f in fields(cls)}
         if unknown:
             raise ConfigError(f"unknown configuration keys {sorted(unknown)}; see docs/evolution.md for the valid ones")
         evo = _build(EvolutionConfig, d.pop("evolution", {}) or {}, "evolution")
-        exe = _build(ExecutorConfig, d.pop("executor", {}) or {}, "executor")
+        exe_settings = dict(d.pop("executor", {}) or {})
+        if "py_modules" in exe_settings:  # a YAML or JSON list, or one folder
+            modules = exe_settings["py_modules"] or ()
+            exe_settings["py_modules"] = tuple(str(m) for m in ([modules] if isinstance(modules, (str, Path)) else modules))
+        exe = _build(ExecutorConfig, exe_settings, "executor")
         for key in ("reward_files", "task_files"):
             if key in d:
                 d[key] = tuple(str(x) for x in (d[key] or ()))
         if "task" not in d or not d["task"]:
             raise ConfigError("no task given; pass --task NAME (see forge tasks)")
+        d.update(_typed_learner_settings(d))
         try:
             return cls(**d, evolution=evo, executor=exe)
         except TypeError as exc:
             raise ConfigError(f"invalid run configuration: {exc}") from None
+
+
+def _require_type(value: Any, name: str, module: str, type_name: str, example: str) -> None:
+    """``value`` is None or an instance of ``module.type_name``; a mapping gets the way to pass one."""
+    if value is None:
+        return
+    import importlib
+
+    if not isinstance(value, getattr(importlib.import_module(module), type_name)):
+        raise ConfigError(f"RunConfig.{name} must be None or of type {type_name} (e.g. {example}), got "
+                          f"{type(value).__name__}; settings as a mapping go through RunConfig.from_dict or "
+                          f"build_run_config(overrides=[...])")
+
+
+def _typed_learner_settings(d: Mapping[str, Any]) -> dict[str, Any]:
+    """``adapt``, ``llm`` and ``trainer_options`` of a settings tree as :class:`RunConfig` takes them."""
+    from forge.adapt.config import AdaptConfig
+    from forge.designers.llm_config import LLMConfig
+
+    out: dict[str, Any] = {}
+    options = dict(d.get("trainer_options") or {})
+    adapt = d.get("adapt")
+    if adapt is None or isinstance(adapt, Mapping):
+        settings = dict(adapt or {})
+        if d.get("trainer", DEFAULT_TRAINER) != DEFAULT_TRAINER:  # a custom trainer's own keys are its options
+            known = {f.name for f in fields(AdaptConfig)}
+            options = {**{k: settings.pop(k) for k in sorted(set(settings) - known)}, **options}
+        try:
+            out["adapt"] = AdaptConfig.from_preset(str(d.get("adapt_preset", "cpu")), **settings)
+        except TypeError as exc:
+            raise ConfigError(f"invalid adapt settings {sorted(settings)}: {exc}") from None
+    llm = d.get("llm")
+    if llm is None or isinstance(llm, Mapping):
+        settings = dict(llm or {})
+        unknown = sorted(set(settings) - {f.name for f in fields(LLMConfig)})
+        if unknown:
+            raise ConfigError(f"unknown llm setting(s) {unknown}; known: {sorted(f.name for f in fields(LLMConfig))}")
+        out["llm"] = LLMConfig(**settings)
+    out["trainer_options"] = options
+    return out
 
 
 def _build(cls: type, d: Mapping[str, Any], prefix: str) -> Any:
@@ -271,183 +322,12 @@ def _build(cls: type, d: Mapping[str, Any], prefix: str) -> Any:
         raise ConfigError(f"invalid {prefix} configuration: {exc}") from None
 
 
-def _plain(obj: Any) -> Any:
+def plain_data(obj: Any) -> Any:
+    """``obj`` as JSON/YAML data: mappings with string keys, lists for tuples, strings for paths."""
     if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
+        return {str(k): plain_data(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
+        return [plain_data(v) for v in obj]
     if isinstance(obj, Path):
         return str(obj)
     return obj
-
-
-_EVO_KEYS = {f.name for f in fields(EvolutionConfig)}
-_EXE_KEYS = {f.name for f in fields(ExecutorConfig)}
-_TOP_KEYS = {f.name for f in fields(RunConfig)}
-
-
-def set_key(tree: dict[str, Any], key: str, value: Any) -> None:
-    """Set ``key`` (dotted, or a bare name of an evolution/executor field) in a nested config dict."""
-    parts = key.split(".")
-    if len(parts) == 1:
-        if parts[0] in _EVO_KEYS and parts[0] not in _TOP_KEYS:
-            parts = ["evolution", parts[0]]
-        elif parts[0] in _EXE_KEYS and parts[0] not in _TOP_KEYS:
-            parts = ["executor", parts[0]]
-    if parts[0] not in _TOP_KEYS:
-        raise ConfigError(f"unknown setting {key!r}; valid top-level keys are {', '.join(sorted(_TOP_KEYS))}")
-    node = tree
-    for p in parts[:-1]:
-        child = node.get(p)
-        if not isinstance(child, dict):
-            child = dict(child or {})
-            node[p] = child
-        node = child
-    node[parts[-1]] = value
-
-
-def parse_overrides(items: list[str] | tuple[str, ...]) -> list[tuple[str, Any]]:
-    """``key=value`` strings to (key, value) (:func:`forge.fields.parse_assignment`)."""
-    return [parse_assignment(item) for item in items]
-
-
-def read_yaml_mapping(path: str | Path, what: str = "config file", holds: str = "settings") -> dict[str, Any]:
-    """A YAML file that must hold a mapping; every way it can be wrong is one sentence naming the file."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{what} {path} does not exist; pass an existing YAML file")
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{what} {path} is not valid YAML ({exc}); fix the syntax") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{what} {path} must hold a mapping of {holds}")
-    return data
-
-
-def load_config_file(path: str | Path) -> dict[str, Any]:
-    data = read_yaml_mapping(path)
-    tree: dict[str, Any] = {}
-    for k, v in data.items():
-        if isinstance(v, dict) and k in ("evolution", "executor", "adapt", "llm", "task_options", "trainer_options"):
-            for k2, v2 in v.items():
-                set_key(tree, f"{k}.{k2}", scalar(v2))
-        else:
-            set_key(tree, str(k), scalar(v))
-    return tree
-
-
-def resolve_config(
-    base: Mapping[str, Any] | None = None,
-    cli: Mapping[str, Any] | None = None,
-    overrides: list[str] | tuple[str, ...] = (),
-) -> RunConfig:
-    """Merge a config-file tree, explicit CLI values (dotted keys, None = not given) and ``--set`` items."""
-    return RunConfig.from_dict(merged_settings(base, cli, overrides))
-
-
-def merged_settings(
-    base: Mapping[str, Any] | None = None,
-    cli: Mapping[str, Any] | None = None,
-    overrides: Sequence[str] = (),
-) -> dict[str, Any]:
-    """The settings tree of :func:`resolve_config` before it becomes a RunConfig: a copy of ``base``,
-    then the CLI values given (not None), then the ``--set`` items."""
-    tree: dict[str, Any] = _deep_copy(dict(base or {}))
-    for key, value in (cli or {}).items():
-        if value is not None:
-            set_key(tree, key, value)
-    for key, value in parse_overrides(list(overrides)):
-        set_key(tree, key, value)
-    return tree
-
-
-def build_run_config(
-    *,
-    task: str | None,
-    prior: str | Path | None = None,
-    method: str | None = None,
-    designer: str | None = None,
-    reward_files: Sequence[str | Path] | None = None,
-    generations: int | None = None,
-    population: int | None = None,
-    islands: int | None = None,
-    capacity: int | None = None,
-    budget: int | None = None,
-    seed: int | None = None,
-    executor: str | None = None,
-    ray_address: str | None = None,
-    gpus_per_candidate: float | None = None,
-    overrides: Sequence[str] | None = None,
-    config_file: str | Path | None = None,
-    task_files: Sequence[str | Path] | None = None,
-) -> RunConfig:
-    """The one way a run's configuration is made from user-facing settings (None = not given): what
-    ``forge evolve``, ``forge quickstart``, ``forge experiment`` and Python callers all go through, so
-    the same settings give the same run whichever door they come in by.
-
-    Precedence, lowest first: defaults < ``config_file`` < the named arguments < ``overrides``
-    (``--set key=value`` items), merged by :func:`merged_settings`. Besides merging it decides:
-
-    * the designer when none is named anywhere: ``scripted`` when reward files are given, else the
-      LLM when ``FORGE_LLM_BASE_URL`` is set, else the offline ``mutate`` designer;
-    * a Ray address alone means the Ray executor;
-    * paths (prior, reward files, task files) are made absolute, so a stored run resumes from any
-      working directory;
-
-    and refuses options that contradict each other instead of silently dropping one: reward files
-    with a designer other than ``scripted``, or a Ray address with ``executor=serial``.
-    """
-    cli: dict[str, Any] = {
-        "task": task,
-        "prior": str(Path(prior).resolve()) if prior else None,
-        "evolution.method": method,
-        "designer": designer,
-        "reward_files": [str(Path(p).resolve()) for p in reward_files] if reward_files else None,
-        "evolution.generations": generations,
-        "evolution.population": population,
-        "evolution.islands": islands,
-        "evolution.capacity": capacity,
-        "evolution.budget": budget,
-        "evolution.seed": seed,
-        "executor.kind": executor,
-        "executor.ray_address": ray_address,
-        "executor.gpus_per_candidate": gpus_per_candidate,
-        "task_files": [str(Path(f).resolve()) for f in task_files] if task_files else None,
-    }
-    tree = merged_settings(load_config_file(config_file) if config_file else None, cli, overrides or ())
-    if "designer" not in tree:
-        from forge.designers.factory import default_designer
-
-        tree["designer"] = "scripted" if tree.get("reward_files") else default_designer()
-    exe = tree.get("executor") or {}
-    if exe.get("ray_address") and "kind" not in exe:
-        set_key(tree, "executor.kind", "ray")
-    _refuse_contradictions(tree)
-    return RunConfig.from_dict(tree)
-
-
-def _refuse_contradictions(tree: Mapping[str, Any]) -> None:
-    """Settings that each make sense alone but not together: one sentence naming both."""
-    designer = tree.get("designer")
-    if tree.get("reward_files") and designer != "scripted":
-        raise ConfigError(
-            f"reward files are read only by the scripted designer, and this run uses {designer!r}: drop "
-            "--reward-file, or use --designer scripted to train exactly those rewards")
-    exe = tree.get("executor") or {}
-    if exe.get("ray_address") and exe.get("kind") == "serial":
-        raise ConfigError(
-            f"a Ray address ({exe['ray_address']}) was given with the serial executor: drop --ray-address, "
-            "or use --executor ray to train candidates on that cluster")
-
-
-def _deep_copy(d: Any) -> Any:
-    if isinstance(d, dict):
-        return {k: _deep_copy(v) for k, v in d.items()}
-    if isinstance(d, list):
-        return [_deep_copy(v) for v in d]
-    return d
-
-
-def to_yaml(cfg: Mapping[str, Any]) -> str:
-    return yaml.safe_dump(_plain(cfg), sort_keys=True, default_flow_style=False)

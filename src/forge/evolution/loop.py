@@ -50,6 +50,7 @@ from forge.evolution.assembly import (
 from forge.evolution.config import RunConfig
 from forge.evolution.preflight import preflight
 from forge.evolution.planning import INITIAL_KEY, ChildPlan, int_seed, n_islands, plan_generation, select
+from forge.evolution.state import RunState
 from forge.evolution.store import RunStore
 from forge.execution.base import Executor, JobStream
 from forge.execution.jobs import CandidateJob, task_file_payload
@@ -144,21 +145,11 @@ class Evolution:
         _ = self.designer
 
     # state
-    def _initial_state(self) -> dict[str, Any]:
-        return {
-            "status": "running",
-            "generation": 0,
-            "database": dbf.empty_database(n_islands(self.evo, self.method)).to_dict(),
-            "plans": None,
-            "wall_time_s": 0.0,
-            "rng": {"seed": self.evo.seed, "scheme": "SeedSequence(seed, spawn_key=(generation, child))"},
-        }
-
-    def _save_state(self, state: dict[str, Any]) -> None:
-        state["wall_time_s"] = self._wall_before + (time.monotonic() - self._t0)
-        state["costs"] = self.store.costs(state["wall_time_s"], self._pretrain_steps)
+    def _save_state(self, state: RunState) -> None:
+        state.wall_time_s = self._wall_before + (time.monotonic() - self._t0)
+        state.costs = self.store.costs(state.wall_time_s, self._pretrain_steps)
         best = self.store.best()
-        state["best"] = None if best is None else {"id": best[0], "fitness": best[1]}
+        state.best = None if best is None else {"id": best[0], "fitness": best[1]}
         self.store.write_state(state)
 
     def run(self) -> RunOutcome:
@@ -176,31 +167,31 @@ class Evolution:
                 )
         else:
             self.store.write_config(resolved_config_dict(self.config))
-            state = self._initial_state()
-        self._wall_before = float(state.get("wall_time_s", 0.0))
+            state = RunState.initial(n_islands(self.evo, self.method), self.evo.seed)
+        self._wall_before = state.wall_time_s
         # a kill between writing generations.json and state.json leaves one summary too many
-        history = [h for h in self.store.read_generations() if int(h["generation"]) < int(state["generation"])]
-        self.observer.run_start(self.config, self.store.root, int(state["generation"]))
+        history = [h for h in self.store.read_generations() if int(h["generation"]) < state.generation]
+        self.observer.run_start(self.config, self.store.root, state.generation)
         try:
-            state["status"] = "running"
-            while int(state["generation"]) < self.evo.generations:
+            state.status = "running"
+            while state.generation < self.evo.generations:
                 summary = self._generation(state)
                 history.append(summary)
                 self.store.write_generations(history)
                 self.store.write_winning_lineage()
                 self._save_state(state)
-                tensorboard_log.write_generation(self.store.root, summary, state["costs"]["candidate_env_steps"])
+                tensorboard_log.write_generation(self.store.root, summary, state.costs["candidate_env_steps"])
                 self.observer.generation_end(summary)
-            state["status"] = "finished"
+            state.status = "finished"
             self._save_state(state)
         except KeyboardInterrupt as stop:
-            state["status"] = "interrupted"
+            state.status = "interrupted"
             self._save_state(state)
             raise RunInterrupted(
                 f"stopped by {stopped_by(stop)}; finished individuals are kept, continue with: forge resume {self.store.root}"
             ) from None
         except DesignerUnavailable as exc:
-            state["status"] = "stopped"
+            state.status = "stopped"
             self._save_state(state)
             raise DesignerUnavailable(
                 f"{exc}. The run stopped; every finished individual and every answered proposal is kept, and the "
@@ -213,25 +204,24 @@ class Evolution:
         self.observer.run_end(outcome)
         return outcome
 
-    def outcome(self, state: Mapping[str, Any], history: list[dict[str, Any]]) -> RunOutcome:
+    def outcome(self, state: RunState, history: list[dict[str, Any]]) -> RunOutcome:
         best = self.store.best()
         win = self.store.read_winning_lineage() or {}
         return RunOutcome(
-            run_dir=self.store.root, generations_done=int(state["generation"]),
+            run_dir=self.store.root, generations_done=state.generation,
             best_id=best[0] if best else None, best_fitness=best[1] if best else None,
-            winning_lineage=list(win.get("lineage", [])), costs=dict(state.get("costs", {})),
-            database=dbf.Database.from_dict(state["database"]), history=history,
+            winning_lineage=list(win.get("lineage", [])), costs=dict(state.costs),
+            database=state.database, history=history,
         )
 
-    def _generation(self, state: dict[str, Any]) -> dict[str, Any]:
+    def _generation(self, state: RunState) -> dict[str, Any]:
         """Plan (once), propose, train and select one generation; returns its summary.
 
         Proposing and training overlap: the designer works in a thread and each child's job joins the
         executor's stream the moment its reward is stored, so a candidate trains while the others'
         rewards are still being written (an LLM's reply takes seconds to minutes).
         """
-        g = int(state["generation"])
-        db = dbf.Database.from_dict(state["database"])
+        g, db = state.generation, state.database
         plans = self._plans(state, db, g)
         t_gen = time.monotonic()
         todo = [p for p in plans if not self.store.has_result(p.id)]
@@ -241,11 +231,10 @@ class Evolution:
         results = {p.id: self.store.read_result(p.id) for p in plans}
         new_db, rows, migration = select(db, plans, results, self.evo, self.method)
         summary = self._summary(g, rows, new_db, migration, time.monotonic() - t_gen)
-        state.update(generation=g + 1, database=new_db.to_dict(), plans=None)
-        state.pop("finished", None)  # written by earlier versions, read by none
+        state.generation, state.database, state.plans = g + 1, new_db, None
         return summary
 
-    def _train(self, state: dict[str, Any], todo: Sequence[ChildPlan], db: dbf.Database,
+    def _train(self, state: RunState, todo: Sequence[ChildPlan], db: dbf.Database,
                plans: Sequence[ChildPlan]) -> None:
         """Propose the children that lack a reward (in a thread) while the executor trains each child
         whose reward is stored; children the designer gave nothing usable are recorded as failed."""
@@ -276,12 +265,12 @@ class Evolution:
             self._record(state, ident, CandidateResult.failure(f"the designer gave no usable reward: {error}"))
         proposer.raise_error()
 
-    def _plans(self, state: dict[str, Any], db: dbf.Database, g: int) -> list[ChildPlan]:
+    def _plans(self, state: RunState, db: dbf.Database, g: int) -> list[ChildPlan]:
         """This generation's plans: drawn and saved on first entry, read back on a resume."""
-        if state.get("plans") is None:
-            state["plans"] = [p.to_dict() for p in plan_generation(db, g, self.evo, self.method)]
+        if state.plans is None:
+            state.plans = plan_generation(db, g, self.evo, self.method)
             self._save_state(state)
-        return [ChildPlan.from_dict(p) for p in state["plans"]]
+        return list(state.plans)
 
     def _parent_checkpoints(self, todo: Sequence[ChildPlan]) -> dict[str, bytes | None]:
         """The parents' checkpoints, each read once (many children share a parent)."""
@@ -294,7 +283,7 @@ class Evolution:
             return str(prop.get("error") or "empty source")
         return CandidateJob(
             id=plan.id, task=self.config.task, reward_source=prop["source"], budget=self.evo.budget,
-            learner=self.method.learner, seed=plan.train_seed, adapt_config=self.config.trainer_settings(),
+            learner=self.method.learner, seed=plan.train_seed, **self.config.job_settings(),
             init=inits[plan.init_from] if plan.init_from else None,
             uses_prior=self.method.uses_prior, task_options=dict(self.config.task_options),
             task_files=self._task_file_payload(),
@@ -324,7 +313,7 @@ class Evolution:
             "wall_time_s": round(wall_time_s, 3),
         }
 
-    def _record(self, state: dict[str, Any], ident: str, result: CandidateResult) -> None:
+    def _record(self, state: RunState, ident: str, result: CandidateResult) -> None:
         if result.error is None and not math.isfinite(result.fitness):
             result = dataclasses.replace(result, fitness=0.0, checkpoint=None, error=f"non-finite fitness {result.fitness}")
         if result.error is not None:

@@ -16,7 +16,7 @@ import numpy as np
 from forge.evolution import database as dbf
 from forge.evolution.config import EvolutionConfig
 from forge.evolution.methods import Method
-from forge.evolution.store import individual_id
+from forge.evolution.ids import individual_id
 
 MIGRATION_KEY = 1_000_000  # spawn-key slot for per-generation draws that belong to no child
 INITIAL_KEY = 1_000_001  # spawn-key slot of the one designer call that writes a generation's initial rewards

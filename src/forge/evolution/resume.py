@@ -71,8 +71,7 @@ def extend_generations(store: RunStore, generations: int) -> None:
     """Raise the stored generation count so this and every later resume runs to ``generations``."""
     from forge.errors import ConfigError
 
-    state = store.read_state()
-    done = int(state.get("generation", 0))
+    done = store.read_state().generation
     if generations < max(done, 1):
         raise ConfigError(f"{store.root} has already run {done} generations; --generations must be at least that")
     config = store.read_config()

@@ -28,6 +28,8 @@ from typing import Any, Iterable, Mapping
 from forge.adapt.candidate import CandidateResult
 from forge.adapt.checkpoint import Checkpoint
 from forge.errors import DamagedFileError, ForgeError
+from forge.evolution.ids import parse_id
+from forge.evolution.state import RunState
 from forge.io import atomic_write_json, atomic_write_text, read_json
 
 STATE_VERSION = 1
@@ -35,15 +37,6 @@ STATE_VERSION = 1
 
 class RunDirError(ForgeError):
     """A run directory is missing, incomplete or belongs to something else."""
-
-
-def individual_id(generation: int, index: int) -> str:
-    return f"g{generation:02d}-c{index:02d}"
-
-
-def parse_id(ident: str) -> tuple[int, int]:
-    g, c = ident.split("-")
-    return int(g[1:]), int(c[1:])
 
 
 class RunStore:
@@ -69,7 +62,7 @@ class RunStore:
 
     # --- config and state --------------------------------------------------------------------
     def write_config(self, config: Mapping[str, Any]) -> None:
-        from forge.evolution.config import to_yaml
+        from forge.evolution.settings import to_yaml
 
         atomic_write_json(self.root / "config.json", dict(config))
         atomic_write_text(self.root / "config.yaml", to_yaml(config))
@@ -80,17 +73,21 @@ class RunStore:
             raise RunDirError(f"{self.root} is not a FORGE run directory (no config.json); pass the --out folder of forge evolve")
         return read_json(path)
 
-    def write_state(self, state: Mapping[str, Any]) -> None:
-        atomic_write_json(self.root / "state.json", {**state, "version": STATE_VERSION})
+    def write_state(self, state: RunState) -> None:
+        atomic_write_json(self.root / "state.json", {**state.to_dict(), "version": STATE_VERSION})
 
-    def read_state(self) -> dict[str, Any]:
+    def read_state(self) -> RunState:
         path = self.root / "state.json"
         if not path.is_file():
             raise RunDirError(f"{self.root} has no state.json; it is not a FORGE run, or it was killed before it started")
         state = read_json(path)
         if state.get("version") != STATE_VERSION:
             raise RunDirError(f"{self.root} was written by an incompatible FORGE version (state v{state.get('version')})")
-        return state
+        try:
+            return RunState.from_dict(state)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DamagedFileError(f"{path} is damaged ({type(exc).__name__}: {exc}); restore it, or start the run "
+                                   "again in another directory") from None
 
     def write_generations(self, summaries: list[Mapping[str, Any]]) -> None:
         atomic_write_json(self.root / "generations.json", list(summaries))

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 from forge.adapt.candidate import CandidateResult
+from forge.adapt.config import AdaptConfig
 from forge.adapt.checkpoint import Checkpoint
 from forge.errors import ConfigError
 from forge.io import atomic_write_text
@@ -41,11 +42,29 @@ class CandidateJob:
     budget: int
     learner: str
     seed: int
-    adapt_config: Any  # an AdaptConfig (or a plain dict for test trainers)
+    adapt_config: AdaptConfig
     init: bytes | None = None  # Checkpoint.to_bytes() of the inherited policy
     uses_prior: bool = True
     task_options: Mapping[str, Any] = field(default_factory=dict)
     task_files: tuple[tuple[str, str], ...] = ()  # (path on the driver, its text): see task_file_payload
+    trainer_options: Mapping[str, Any] = field(default_factory=dict)  # a custom trainer's own settings
+    adapt_preset: str = "cpu"  # the preset adapt_config was made from (a custom trainer is told)
+
+
+def trainer_argument(trainer: str | Callable[..., Any], adapt: AdaptConfig, preset: str,
+                     options: Mapping[str, Any]) -> AdaptConfig | dict[str, Any]:
+    """The settings a trainer is called with: the ``AdaptConfig`` itself for the FORGE learner; for a
+    custom trainer one plain dict of the preset's name, every adapt field and its own options (so a
+    trainer written without FORGE's classes reads ``config["lr"]`` and ``config["my_option"]`` alike)."""
+    if trainer == DEFAULT_TRAINER or (callable(trainer) and _is_default(trainer)):
+        return adapt
+    return {"preset": preset, **adapt.to_dict(), **dict(options)}
+
+
+def _is_default(fn: Callable[..., Any]) -> bool:
+    from forge.adapt import train_candidate
+
+    return fn is train_candidate
 
 
 def task_file_payload(paths: Sequence[str | Path]) -> tuple[tuple[str, str], ...]:
@@ -61,10 +80,15 @@ def task_file_payload(paths: Sequence[str | Path]) -> tuple[tuple[str, str], ...
     return tuple(out)
 
 
+MOVED_TRAINERS = {"forge.execution.synthetic:train": "forge.testing.synthetic:train"}
+"""Trainer names that earlier versions stored in run configs, and where they live now."""
+
+
 def resolve_callable(spec: str | Callable[..., Any]) -> Callable[..., Any]:
-    """A callable itself, or one named ``"package.module:attribute"``."""
+    """A callable itself, or one named ``"package.module:attribute"`` (a moved one found where it went)."""
     if callable(spec):
         return spec
+    spec = MOVED_TRAINERS.get(str(spec), spec)
     module, _, attr = str(spec).partition(":")
     if not module or not attr:
         raise ConfigError(f"trainer {spec!r} must look like 'package.module:function'")
@@ -154,8 +178,9 @@ def run_job(
         init = Checkpoint.from_bytes(job.init) if job.init is not None else None
         seed_everything(job.seed)
         fn = resolve_callable(trainer)
+        settings = trainer_argument(trainer, job.adapt_config, job.adapt_preset, job.trainer_options)
         result = fn(
-            task, job.reward_source, init, job.budget, job.adapt_config,
+            task, job.reward_source, init, job.budget, settings,
             learner=job.learner, prior=prior if job.uses_prior else None, seed=job.seed, progress=progress,
         )
         if not isinstance(result, CandidateResult):

@@ -70,11 +70,11 @@ def read_cell(store: ExperimentStore, cell: Cell, spec: ExperimentSpec) -> CellR
         cell=cell,
         group=group_name(cell, spec),
         experiment=store.root,
-        status=str(state.get("status", "running")),
+        status=state.status,
         best_per_generation=tuple(_num(g.get("best")) for g in generations),
         best_so_far=tuple(_num(g.get("best_so_far")) for g in generations),
         env_steps=tuple(steps),
-        costs=dict(state.get("costs") or {}),
+        costs=dict(state.costs),
     )
 
 

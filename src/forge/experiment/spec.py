@@ -100,7 +100,7 @@ class ExperimentSpec:
 
     def run_config(self, cell: Cell) -> Any:
         """The cell's RunConfig, exactly as ``forge evolve`` would build it from the same options."""
-        from forge.evolution.config import build_run_config
+        from forge.evolution.settings import build_run_config
 
         return build_run_config(
             task=self.task, prior=self.prior, method=cell.method, designer=self.designer, seed=cell.seed,
@@ -189,7 +189,7 @@ class ExperimentSpec:
 
     @classmethod
     def from_yaml(cls, path: str | Path, **overrides: Any) -> "ExperimentSpec":
-        from forge.evolution.config import read_yaml_mapping
+        from forge.evolution.settings import read_yaml_mapping
 
         data = read_yaml_mapping(path, "experiment file", "task, methods, seeds, settings, variants")
         file_methods, wanted = data.get("methods"), overrides.get("methods")

@@ -1,7 +1,7 @@
 """The exploration loop: RND-driven TD3 fills the prior's buffer, episode by episode, resumable.
 
-:func:`explore` runs ``explore_steps`` env steps (uniform random actions for the first
-``seed_steps``), stores every episode with every reward input, and saves itself at episode ends
+:func:`explore` runs ``explore.steps`` env steps (uniform random actions for the first
+``explore.seed_steps``), stores every episode with every reward input, and saves itself at episode ends
 (``explore/partial/``: appended episode chunks, then the learners' and generators' state), so a
 stopped or killed exploration continues to the buffer an uninterrupted one would have made.
 """
@@ -20,8 +20,9 @@ import torch
 from forge.errors import ForgeError
 from forge.io import atomic_save_npy, atomic_torch_save
 from forge.prior.buffer import EpisodeBuffer
-from forge.prior.config import PriorConfig, changed_settings, exploration_settings
+from forge.prior.config import PriorConfig, changed_settings, exploration_settings, stored_settings
 from forge.prior.explore_envs import ExploreEnvs
+from forge.prior.physics import PhysicsState, physics_state_of
 from forge.prior.progress import ProgressBar
 from forge.prior.recording import FieldReader, stack_rows, unit_action_scale
 from forge.prior.rnd import RND
@@ -33,6 +34,20 @@ EXPLORE_STATE = "state.pt"
 """In an exploration checkpoint directory: the learners, generators and counters; written after the
 episode chunks (``chunk-NNNNN/``) it counts, so a chunk it does not count is ignored."""
 
+RESTART_MARGIN = 10
+"""A restart never begins within this many steps before a termination."""
+
+PHYSICS_FILE = "physics_states.npy"
+"""In a chunk, with restarts on: the simulator state after each of its steps (where a restart may begin)."""
+
+
+def _familiar(novelty: list[float], steps: int, frac: float, recent_reward: list[float]) -> bool:
+    """Whether the episode's last ``steps`` states were all familiar: their mean novelty is below ``frac``
+    of the mean novelty of the recent training batches (states drawn from the whole buffer)."""
+    if len(novelty) < steps:
+        return False
+    return float(np.mean(novelty[-steps:])) < frac * float(np.mean(recent_reward))
+
 
 def explore(
     embodiment: str,
@@ -43,10 +58,15 @@ def explore(
     checkpoint_dir: str | Path | None = None,
     checkpoint_every: int = 0,
 ) -> tuple[EpisodeBuffer, dict[str, Any]]:
-    """Collect ``config.explore_steps`` env steps with RND-driven TD3; return the buffer and a summary.
+    """Collect ``config.explore.steps`` env steps with RND-driven TD3; return the buffer and a summary.
 
-    The first ``config.seed_steps`` actions are uniform random. Episodes run to termination or
-    truncation; the last episode is cut at ``explore_steps`` (marked truncated) so the budget is exact.
+    The first ``config.explore.seed_steps`` actions are uniform random. Episodes run to termination or
+    truncation; the last episode is cut at ``explore.steps`` (marked truncated) so the budget is exact.
+    Two settings, both off by default, change where episodes begin and end (docs/prior.md): with
+    ``explore.restart_prob`` an episode may start from the most novel of a few stored simulator states
+    instead of a reset (a body that falls within a few dozen steps then explores on from where it got
+    to, not from standing again), and with ``explore.novelty_cut_steps`` an episode whose last N
+    states were all familiar is cut (a body lying or stuck on its back stops filling the buffer).
 
     With ``checkpoint_dir`` the exploration is saved there at the first episode end after every
     ``checkpoint_every`` env steps (0: never) and when Ctrl-C or SIGTERM stops it (at the end of the
@@ -76,20 +96,23 @@ class _Exploration:
 
     def __init__(self, emb: Any, reader: FieldReader, config: PriorConfig, device: str):
         self.emb, self.reader, self.cfg, self.device = emb, reader, config, device
-        self.total = total = int(config.explore_steps)
+        self.total = total = int(config.explore.steps)
         cap = max(total, 1)
         self.buf = EpisodeBuffer(emb.obs_dim, emb.act_dim, reader.shapes, capacity=cap)
         self.obs_t = torch.zeros(cap, emb.obs_dim, device=device)
         self.act_t = torch.zeros(cap, emb.act_dim, device=device)  # in [-1, 1], as the agent acts
         self.nxt_t = torch.zeros(cap, emb.obs_dim, device=device)
         self.nd_t = torch.ones(cap, device=device)
-        self.rnd = RND(emb.obs_dim, config.rnd_hidden, config.rnd_out, config.obs_clip, config.rnd_lr).to(device)
+        self.rnd = RND(emb.obs_dim, config.rnd.hidden, config.rnd.out, config.rnd.obs_clip, config.rnd.lr).to(device)
         self.agent = TD3Explorer(emb.obs_dim, emb.act_dim, config).to(device)
         self.rng = np.random.default_rng(config.seed)
         self.step = self.episode = 0
         self.recent_reward: list[float] = []
         self.wall_s = 0.0
         self.chunks = self.episodes_saved = 0
+        self.restarts = self.novelty_cuts = 0
+        self.physics: PhysicsState | None = None
+        self.snapshots: np.ndarray | None = None  # (cap, qpos + qvel) after each step, kept only for restarts
 
     # ------------------------------------------------------------------ the loop
 
@@ -97,6 +120,10 @@ class _Exploration:
             checkpoint_every: int) -> None:
         bar = ProgressBar(self.total, "explore", progress)
         envs = ExploreEnvs(self.emb.make_explore_env)
+        if self.cfg.explore.restart_prob > 0:
+            probe = envs.get(self.episode)
+            self._enable_restarts(probe)
+            envs.release(probe)
         t0, saved_at = time.perf_counter(), self.step
 
         def save() -> None:
@@ -127,22 +154,25 @@ class _Exploration:
         """One episode, appended to the buffer; the learners update as it runs."""
         config, emb, device, rng, total = self.cfg, self.emb, self.device, self.rng, self.total
         obs_t, act_t, nxt_t, nd_t, rnd, agent = self.obs_t, self.act_t, self.nxt_t, self.nd_t, self.rnd, self.agent
-        cap = config.explore_episode_steps or None
-        stuck = emb.explore_stuck if config.explore_truncate_stuck else None
+        cap = config.explore.episode_steps or None
+        stuck = emb.explore_stuck if config.explore.truncate_stuck else None
         step, recent_reward = self.step, self.recent_reward
         centre, half = unit_action_scale(env.action_space)
         obs, _ = env.reset(seed=config.seed + self.episode)
+        if config.explore.restart_prob > 0 and step >= config.explore.seed_steps and rng.random() < config.explore.restart_prob:
+            obs = self._restart(env, obs, step)
+        cut_steps, novelty = config.explore.novelty_cut_steps, []
         rows: list[dict[str, np.ndarray]] = []
         o_list, a_list, n_list, term, trunc = [], [], [], [], []
         done, t = False, 0
         while not done and step < total:
-            if step < config.seed_steps:
+            if step < config.explore.seed_steps:
                 unit = rng.uniform(-1.0, 1.0, emb.act_dim).astype(np.float32)
             else:
                 with torch.no_grad():
                     o = torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0)
                     unit = agent.actor(o)[0].cpu().numpy()
-                unit = np.clip(unit + rng.normal(0.0, config.explore_noise_std, emb.act_dim), -1.0, 1.0).astype(np.float32)
+                unit = np.clip(unit + rng.normal(0.0, config.explore.noise_std, emb.act_dim), -1.0, 1.0).astype(np.float32)
             action = (centre + half * unit).astype(np.float32)
             nxt, reward, terminated, truncated, info = env.step(action)
             info = dict(info, env_reward=float(reward))
@@ -154,18 +184,26 @@ class _Exploration:
             nxt_t[step] = torch.as_tensor(nxt, dtype=torch.float32)
             nd_t[step] = 0.0 if terminated else 1.0
             rnd.obs_rms.update(nxt_t[step : step + 1])
+            if self.snapshots is not None:
+                self.snapshots[step] = self.physics.snapshot(env)  # type: ignore[union-attr]
+            if cut_steps and recent_reward:
+                novelty.append(float(rnd.reward(nxt_t[step : step + 1])[0]))
             step, t = step + 1, t + 1
             if not terminated and ((cap is not None and t >= cap) or (stuck is not None and stuck(nxt))):
                 truncated = trunc[-1] = True
+            elif not terminated and cut_steps and _familiar(novelty, cut_steps, config.explore.novelty_cut_frac,
+                                                             recent_reward):
+                truncated = trunc[-1] = True
+                self.novelty_cuts += 1
             obs, done = nxt, bool(terminated or truncated)
 
-            if step == config.seed_steps and step < total:
+            if step == config.explore.seed_steps and step < total:
                 loc, scale = obs_t[:step].mean(0), obs_t[:step].std(0)
                 agent.set_normaliser(loc, scale)
-            if step >= min(config.seed_steps, total) and step >= config.explore_batch_size and step % config.explore_update_every == 0:
-                idx = torch.randint(0, step, (config.explore_batch_size,), device=device)
+            if step >= min(config.explore.seed_steps, total) and step >= config.explore.batch_size and step % config.explore.update_every == 0:
+                idx = torch.randint(0, step, (config.explore.batch_size,), device=device)
                 r = rnd.update(nxt_t[idx])
-                if step > config.seed_steps:
+                if step > config.explore.seed_steps:
                     agent.update(obs_t[idx], act_t[idx], r, nxt_t[idx], nd_t[idx])
                 recent_reward.append(float(r.mean()))
                 recent_reward = recent_reward[-50:]
@@ -178,6 +216,36 @@ class _Exploration:
         self.step, self.recent_reward = step, recent_reward
         self.episode += 1
 
+    # ------------------------------------------------------------------ restarts
+
+    def _enable_restarts(self, env: Any) -> None:
+        physics = physics_state_of(env)
+        if physics is None:
+            raise ForgeError(f"explore.restart_prob={self.cfg.explore.restart_prob} starts episodes from stored simulator "
+                             f"states, but the {self.emb.name} exploration env ({type(env.unwrapped).__name__}) is not a "
+                             "MuJoCo env whose state can be set (env.unwrapped.set_state); use explore.restart_prob=0")
+        self.physics = physics
+        if self.snapshots is None:
+            self.snapshots = np.zeros((max(self.total, 1), physics.size), dtype=np.float64)
+
+    def _restart(self, env: Any, obs: np.ndarray, step: int) -> np.ndarray:
+        """Put ``env`` in the most novel of ``explore_restart_pool`` stored states (drawn uniformly among
+        the steps so far, less those within :data:`RESTART_MARGIN` steps of a termination: a body
+        already falling would only fall again) and return its observation; ``obs``, the reset's, when no
+        stored state qualifies."""
+        pool = self.rng.integers(0, step, int(self.cfg.explore.restart_pool))
+        falls = np.flatnonzero(self.nd_t[:step].cpu().numpy() == 0)  # steps that ended in a termination
+        next_fall = falls[np.minimum(np.searchsorted(falls, pool), len(falls) - 1)] if len(falls) else None
+        if next_fall is not None:
+            pool = pool[(next_fall < pool) | (next_fall - pool >= RESTART_MARGIN)]
+        if len(pool) == 0:
+            return obs
+        novelty = self.rnd.reward(self.nxt_t[torch.as_tensor(pool, device=self.device)]).cpu().numpy()
+        chosen = int(pool[int(np.argmax(novelty))])
+        self.physics.restore(env, self.snapshots[chosen])  # type: ignore[union-attr,index]
+        self.restarts += 1
+        return self.nxt_t[chosen].cpu().numpy()
+
     def summary(self) -> dict[str, Any]:
         wall = self.wall_s
         out = {
@@ -188,6 +256,10 @@ class _Exploration:
             "final_mean_intrinsic_reward": float(np.mean(self.recent_reward)) if self.recent_reward else None,
             "agent_updates": self.agent.updates,
         }
+        if self.cfg.explore.restart_prob > 0:
+            out["restarts"] = self.restarts
+        if self.cfg.explore.novelty_cut_steps:
+            out["novelty_cuts"] = self.novelty_cuts
         self.buf.meta["explore"] = out
         return out
 
@@ -195,7 +267,7 @@ class _Exploration:
 
     def settings(self) -> dict[str, Any]:
         """The settings exploration reads (a checkpoint continues only under the same ones)."""
-        return exploration_settings(self.cfg.to_dict())
+        return exploration_settings(self.cfg.flat())
 
     def save(self, directory: Path) -> None:
         """Append the episodes finished since the last save as one chunk, then write the state, last."""
@@ -204,12 +276,14 @@ class _Exploration:
             shutil.rmtree(chunk, ignore_errors=True)  # what a save cut short left (the state never counted it)
             start = self.buf.episodes()[self.episodes_saved].start
             atomic_save_npy(chunk / "unit_actions.npy", self.act_t[start : self.step].cpu().numpy())
+            if self.snapshots is not None:
+                atomic_save_npy(chunk / PHYSICS_FILE, self.snapshots[start : self.step])
             self.buf.select_episodes(range(self.episodes_saved, self.episode)).save(chunk)
             self.chunks, self.episodes_saved = self.chunks + 1, self.episode
         state = {
             "config": self.settings(),
             "step": self.step, "episode": self.episode, "chunks": self.chunks, "wall_s": self.wall_s,
-            "recent_reward": list(self.recent_reward),
+            "recent_reward": list(self.recent_reward), "restarts": self.restarts, "novelty_cuts": self.novelty_cuts,
             "numpy_rng": json.dumps(self.rng.bit_generator.state),
             "torch_rng": torch.get_rng_state(),
             "cuda_rng": torch.cuda.get_rng_state(self.device) if self.device.startswith("cuda") else None,
@@ -236,11 +310,15 @@ class _Exploration:
                 self.act_t[a:b] = torch.as_tensor(units, device=self.device)
                 self.nxt_t[a:b] = torch.as_tensor(part.next_observations, device=self.device)
                 self.nd_t[a:b] = torch.as_tensor(1.0 - part.terminated.astype(np.float32), device=self.device)
+                if self.cfg.explore.restart_prob > 0:
+                    if self.snapshots is None:
+                        self.snapshots = np.zeros((max(self.total, 1), np.load(chunk / PHYSICS_FILE).shape[1]))
+                    self.snapshots[a:b] = np.load(chunk / PHYSICS_FILE)
         except Exception as exc:  # noqa: BLE001 - a damaged checkpoint is named, with the way out
             raise ForgeError(f"cannot read the exploration checkpoint in {directory}: damaged, or not one FORGE wrote "
                              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); delete the "
                              "directory to explore from the first step") from None
-        theirs, ours = saved["config"], self.settings()
+        theirs, ours = exploration_settings(stored_settings(saved["config"])), self.settings()
         diff = changed_settings(theirs, ours)
         if diff:
             raise ForgeError(f"{directory} holds an exploration made with other settings ({', '.join(diff)}); pass the "
@@ -262,3 +340,4 @@ class _Exploration:
         self.step, self.episode, self.wall_s = int(saved["step"]), int(saved["episode"]), float(saved["wall_s"])
         self.chunks, self.episodes_saved = int(saved["chunks"]), self.episode
         self.recent_reward = [float(x) for x in saved["recent_reward"]]
+        self.restarts, self.novelty_cuts = int(saved.get("restarts", 0)), int(saved.get("novelty_cuts", 0))

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -154,6 +155,19 @@ class Actor(_Normalised):
         return torch.tanh(self.net(torch.cat([self.norm(obs), z], dim=-1))[0])
 
 
+class SFHeads(NamedTuple):
+    """ψ (..., d) and the residual critic's value (...) of one successor-feature pass: named views of
+    its packed output, which one ensemble matmul computes together."""
+
+    psi: torch.Tensor
+    residual: torch.Tensor
+
+
+def sf_heads(out: torch.Tensor) -> SFHeads:
+    """Split a :class:`SuccessorFeatures` output (or rows chosen from one) into ψ and the residual."""
+    return SFHeads(out[..., :-1], out[..., -1])
+
+
 class SuccessorFeatures(_Normalised):
     """Twin successor features ψ_k(s, a, z) ∈ R^d plus a scalar residual head, as one ensemble.
 
@@ -197,8 +211,12 @@ class SuccessorFeatures(_Normalised):
             return torch.cat([self.norm(obs), action], dim=-1), z
         return torch.cat([self.norm(obs), action, z], dim=-1), None
 
+    def heads(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> SFHeads:
+        """``forward`` split into ψ (n_critics, B, z_dim) and the residual (n_critics, B)."""
+        return sf_heads(self(obs, action, z))
+
     def psi(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        return self(obs, action, z)[..., : self.z_dim]
+        return self.heads(obs, action, z).psi
 
 
 class Critic(_Normalised):
@@ -272,19 +290,18 @@ def sf_td_targets(target_out: torch.Tensor, next_feats: torch.Tensor, not_done: 
     with ``residual``) supplies every target, TD3's clipped double-Q applied to every output.
     Pretraining passes no reward: psi alone is learned. Fine-tuning passes the candidate reward r.
     """
-    d = next_feats.shape[-1]
-    psi_next = target_out[..., :d]
-    values = psi_next @ z if z.dim() == 1 else (psi_next * z).sum(-1)
+    target = sf_heads(target_out)
+    values = target.psi @ z if z.dim() == 1 else (target.psi * z).sum(-1)
     if residual:
-        values = values + target_out[..., d]
-    chosen = twin_min_rows(target_out, values)
+        values = values + target.residual
+    chosen = sf_heads(twin_min_rows(target_out, values))
     discount = gamma * not_done
-    targets = TDTargets(psi=next_feats + discount[:, None] * chosen[:, :d])
+    targets = TDTargets(psi=next_feats + discount[:, None] * chosen.psi)
     if reward is not None:
-        res_next = chosen[:, d] if residual else 0.0
+        res_next = chosen.residual if residual else 0.0
         if residual:
             targets.residual = (reward - next_feats @ z) + discount * res_next
-        targets.q = reward + discount * (chosen[:, :d] @ z + res_next)
+        targets.q = reward + discount * (chosen.psi @ z + res_next)
     return targets
 
 

@@ -27,7 +27,7 @@ from forge.errors import ForgeError, Interrupted
 from forge.io import atomic_torch_save, atomic_write_json, atomic_write_text, read_json
 from forge.prior.artifact import MANIFEST, SkillPrior
 from forge.prior.buffer import EpisodeBuffer, TorchTransitions
-from forge.prior.config import BEFORE_KEYS_EXISTED, BUFFER_VARIANTS, PriorConfig, changed_settings, exploration_settings
+from forge.prior.config import BUFFER_VARIANTS, PriorConfig, changed_settings, exploration_settings, stored_settings
 from forge.prior.exploration import explore
 from forge.prior.health import HealthMonitor
 from forge.prior.hilp import HILP
@@ -86,8 +86,9 @@ class PriorTrainer:
         d = c.feature_dim
         with torch.random.fork_rng(devices=[]):  # seeded init without touching the caller's RNG
             torch.manual_seed(c.seed)
-            self.hilp = HILP(buffer.obs_dim, d, c.phi_hidden_dim, c.phi_lr, c.phi_tau, c.gamma, c.expectile,
-                             c.phi_mean_momentum, bound_targets=bool(c.phi_bound_targets), loss=c.phi_loss).to(device)
+            phi = c.phi
+            self.hilp = HILP(buffer.obs_dim, d, phi.hidden_dim, phi.lr, phi.tau, c.gamma, phi.expectile,
+                             phi.mean_momentum, bound_targets=bool(phi.bound_targets), loss=phi.loss).to(device)
             self.agent = SFAgent(buffer.obs_dim, buffer.act_dim, d, c.hidden_dim, c.lr, c.sf_tau, c.gamma, c.noise_std,
                                  c.noise_clip, c.actor_update_every, c.bc_alpha).to(device)
         self.hilp.set_normaliser(loc, scale)
@@ -136,7 +137,7 @@ class PriorTrainer:
         if self.steps % c.cov_refresh == 0:
             self.refresh_cov()
         idx = data.sample(c.batch_size, self.gen)
-        goals = data.sample_goals(idx, c.p_future_goal, c.geom_p, self.gen)
+        goals = data.sample_goals(idx, c.phi.p_future_goal, c.phi.geom_p, self.gen)
         obs, nxt = data.obs[idx], data.next_obs[idx]
         out = self.hilp.update(obs, nxt, data.obs[goals], (goals == idx).float())
         feats = self.hilp.features(nxt)
@@ -210,8 +211,8 @@ def _check_run(out: Path, record: dict[str, Any]) -> None:
         old = read_json(path)
         keys = ["embodiment", "buffer_variant", "expert", "expert_episodes", "explore_from"]
         diff = [k for k in keys if old.get(k) != record.get(k)]
-        recorded = dict(BEFORE_KEYS_EXISTED, **old.get("config", {}))
-        diff += changed_settings(exploration_settings(recorded), exploration_settings(record["config"]))
+        recorded = stored_settings(old.get("config", {}))
+        diff += changed_settings(exploration_settings(recorded), exploration_settings(stored_settings(record["config"])))
         if diff and ((out / EXPLORE_DIR).exists() or (out / EXPERT_DIR).exists()):
             raise ForgeError(
                 f"{out} holds a pretraining with different settings ({', '.join(diff)}); pass a fresh --out or the same settings"
@@ -230,8 +231,8 @@ def _resume_training(trainer: PriorTrainer, path: Path, config: PriorConfig) -> 
         raise ForgeError(f"cannot read the training checkpoint {path}: damaged, or not one FORGE wrote "
                          f"({type(exc).__name__}); delete it to train the prior from its first gradient step "
                          "(the buffers are kept)") from None
-    ours = {k: v for k, v in config.to_dict().items() if k not in RESUMABLE_CHANGES}
-    theirs = {k: v for k, v in {**BEFORE_KEYS_EXISTED, **saved["config"]}.items() if k not in RESUMABLE_CHANGES}
+    ours = {k: v for k, v in config.flat().items() if k not in RESUMABLE_CHANGES}
+    theirs = {k: v for k, v in stored_settings(saved["config"]).items() if k not in RESUMABLE_CHANGES}
     diff = changed_settings(theirs, ours)
     if diff:
         raise ForgeError(f"{path} holds a training made with other settings ({', '.join(diff)}); pass the same settings "
@@ -285,7 +286,7 @@ def pretrain(
     out = Path(out_dir)
     if (out / MANIFEST).is_file():
         old = read_json(out / RUN_FILE) if (out / RUN_FILE).is_file() else {}
-        if old.get("config") != config.to_dict() or old.get("buffer_variant") != buffer_variant:
+        if stored_settings(old.get("config", {})) != stored_settings(config.to_dict()) or old.get("buffer_variant") != buffer_variant:
             log.warning("%s already holds a finished prior made with other settings; loading it unchanged "
                         "(use a fresh --out to pretrain again)", out)
         return SkillPrior.load(out, device=config.resolved_device())

@@ -61,11 +61,10 @@ class SFAgent(torch.nn.Module):
                generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         """One TD step on ψ (target φ̃(s') + γ(1-done) ψ̄(s', a', z) of the twin with smaller ψ̄ᵀz) and,
         every ``actor_every`` calls, one actor step maximising min_k ψ_kᵀz; then Polyak targets."""
-        d = self.z_dim
         with torch.no_grad():
             a2 = smoothed_target_action(self.actor_target, next_obs, z, self.noise_std, self.noise_clip, generator)
             target = sf_td_targets(self.sf_target(next_obs, a2, z), next_feats, not_done, self.gamma, z).psi
-        psi = self.sf(obs, act, z)[..., :d]
+        psi = self.sf.psi(obs, act, z)
         sf_loss = (psi - target.unsqueeze(0)).pow(2).mean() * psi.shape[0]
         self.sf_opt.zero_grad(set_to_none=True)
         sf_loss.backward()
@@ -74,7 +73,7 @@ class SFAgent(torch.nn.Module):
         out = {"sf_loss": sf_loss.detach()}
         if train_actor and self.updates % self.actor_every == 0:
             a = self.actor(obs, z)
-            q = (self.sf(obs, a, z)[..., :d] * z).sum(-1).min(0).values
+            q = (self.sf.psi(obs, a, z) * z).sum(-1).min(0).values
             actor_loss = -q.mean()
             if self.bc_alpha > 0:
                 lam = self.bc_alpha / q.abs().mean().detach().clamp_min(1e-6)

@@ -17,14 +17,14 @@ class TD3Explorer(nn.Module):
 
     def __init__(self, obs_dim: int, act_dim: int, config: PriorConfig):
         super().__init__()
-        h = config.explore_hidden_dim
+        h = config.explore.hidden_dim
         self.cfg = config
         self.actor = PlainActor(obs_dim, act_dim, h)
         self.critic = Critic(obs_dim, act_dim, h)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_opt = make_adam(self.actor.parameters(), config.explore_lr)
-        self.critic_opt = make_adam(self.critic.parameters(), config.explore_lr)
+        self.actor_opt = make_adam(self.actor.parameters(), config.explore.lr)
+        self.critic_opt = make_adam(self.critic.parameters(), config.explore.lr)
         self.updates = 0
 
     def set_normaliser(self, loc: torch.Tensor, scale: torch.Tensor) -> None:
@@ -37,7 +37,7 @@ class TD3Explorer(nn.Module):
             noise = (torch.randn_like(act) * cfg.noise_std).clamp(-cfg.noise_clip, cfg.noise_clip)
             a2 = (self.actor_target(nxt) + noise).clamp(-1.0, 1.0)
             q_next = self.critic_target(nxt, a2).min(0).values
-            target = rew + cfg.explore_gamma * not_done * q_next
+            target = rew + cfg.explore.gamma * not_done * q_next
         q = self.critic(obs, act)
         critic_loss = (q - target.unsqueeze(0)).pow(2).mean() * q.shape[0]
         self.critic_opt.zero_grad(set_to_none=True)

@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from forge.designers.base import strip_provenance
-from forge.evolution.store import RunStore, parse_id
+from forge.evolution.ids import parse_id
+from forge.evolution.store import RunStore
 from forge.io import atomic_write_text
 from forge.report.plots import fitness_figure, write_figure
 
@@ -151,15 +152,15 @@ def build_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
     png = images["png"]
     html_path = Path(out) if out else store.root / "report.html"
     write_figure(images, html_path.parent / "fitness")  # PNG and SVG beside the page, for papers
-    costs = state.get("costs", {})
+    costs = state.costs
     tokens = costs.get("llm_tokens", {})
 
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>FORGE · {escape(title)}</title>"
              f"<style>{CSS}</style></head><body><h1>FORGE run: {escape(title)}</h1>"]
     parts.append("<section id='summary'><table>")
     for k, v in (
-        ("status", state.get("status")),
-        ("generations done", f"{state.get('generation')} / {evo.get('generations')}"),
+        ("status", state.status),
+        ("generations done", f"{state.generation} / {evo.get('generations')}"),
         ("population × islands × capacity", f"{evo.get('population')} × {evo.get('islands')} × {evo.get('capacity')}"),
         ("budget per individual", f"{evo.get('budget'):,} env steps" if evo.get("budget") else "-"),
         ("designer", config.get("designer")),

@@ -104,7 +104,7 @@ def run_chains(
     from forge.evolution.assembly import build_executor
 
     root = Path(root)
-    adapt = config.trainer_settings()
+    settings = config.job_settings()
     task_files = task_file_payload(config.task_files)
     owns = executor is None
     if owns:
@@ -123,7 +123,7 @@ def run_chains(
                 stage = chain.stages[k]
                 job = CandidateJob(
                     id=f"{chain.name}.{chain.stage_id(k)}", task=config.task, reward_source=stage.source,
-                    budget=stage.budget, learner=chain.learner, seed=stage_seed(chain.seed, k), adapt_config=adapt,
+                    budget=stage.budget, learner=chain.learner, seed=stage_seed(chain.seed, k), **settings,
                     init=init, uses_prior=chain.learner == SF_KIND, task_options=dict(config.task_options),
                     task_files=task_files)
                 jobs.append((job, chain, k))

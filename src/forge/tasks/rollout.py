@@ -11,6 +11,7 @@ from typing import Callable, Iterator
 import gymnasium as gym
 import numpy as np
 
+from forge.tasks.holding import HOLD_MAX_RANGE, HOLD_WINDOW, holds_pose
 from forge.tasks.spec import TaskSpec
 
 Policy = Callable[[np.ndarray], np.ndarray]
@@ -41,6 +42,7 @@ class EvalResult:
     episode_fitness: tuple[float, ...]
     mean_length: float
     mean_env_return: float
+    held_pose: tuple[bool, ...] = ()  # per episode, when evaluate() was given a pose_scale (forge.tasks.holding)
 
     def to_dict(self) -> dict:
         return {
@@ -48,6 +50,7 @@ class EvalResult:
             "episode_fitness": list(self.episode_fitness),
             "mean_length": self.mean_length,
             "mean_env_return": self.mean_env_return,
+            "held_pose": list(self.held_pose),
         }
 
 
@@ -142,13 +145,22 @@ def rollout(
             env.close()
 
 
-def evaluate(task: TaskSpec, policy: Policy, episodes: int | None = None, seed: int = 10_000) -> EvalResult:
-    """Task fitness of a (deterministic) policy: the mean of per-episode fitness over eval episodes."""
+def evaluate(task: TaskSpec, policy: Policy, episodes: int | None = None, seed: int = 10_000,
+             pose_scale: np.ndarray | None = None, hold_window: int = HOLD_WINDOW,
+             hold_range: float = HOLD_MAX_RANGE) -> EvalResult:
+    """Task fitness of a (deterministic) policy: the mean of per-episode fitness over eval episodes.
+
+    With ``pose_scale`` (each observation entry's typical spread, e.g. a prior buffer's std) every
+    episode is also judged for holding a pose (:func:`forge.tasks.holding.holds_pose`), which the
+    fitness alone does not tell apart from a slow start."""
     eps = rollout(task, policy, task.eval_episodes if episodes is None else episodes, seed=seed)
     per_episode = tuple(task.fitness(e.signals) for e in eps)
+    held = () if pose_scale is None else tuple(holds_pose(e.observations[1:], pose_scale, hold_window, hold_range)
+                                               for e in eps)
     return EvalResult(
         fitness=float(np.mean(per_episode)),
         episode_fitness=per_episode,
         mean_length=float(np.mean([e.length for e in eps])),
         mean_env_return=float(np.mean([e.env_rewards.sum() for e in eps])),
+        held_pose=held,
     )

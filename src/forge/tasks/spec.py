@@ -117,5 +117,5 @@ class Embodiment:
     """Named slices of the observation vector, ``name -> (start, stop)``; recorded in prior manifests."""
     explore_stuck: Callable[[np.ndarray], bool] | None = None
     """True for an observation exploration cannot usefully go on from (an upside-down cheetah stays
-    upside down for the rest of its episode); with the prior setting ``explore_truncate_stuck`` such
+    upside down for the rest of its episode); with the prior setting ``explore.truncate_stuck`` such
     an exploration episode is cut there and a new one starts."""

@@ -4,7 +4,7 @@ Neither touches a simulator, a prior or an LLM. The learner's fitness is a pure 
 reward text and the inherited checkpoint, so runs are exactly repeatable and inheritance visibly
 matters (a child adds to its parent's "skill"); markers in the reward text make it raise, crash its
 process, hang or return NaN, which is how the executor's containment is exercised. Select them with
-``--designer synthetic --set trainer=forge.execution.synthetic:train``. Not a model of learning.
+``--designer synthetic --set trainer=forge.testing.synthetic:train``. Not a model of learning.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from forge.designers.base import Proposal
 if TYPE_CHECKING:  # signatures only: the prior package imports torch and gymnasium
     from forge.prior.artifact import SkillPrior
 
-TRAINER = "forge.execution.synthetic:train"
+TRAINER = "forge.testing.synthetic:train"
 _W = re.compile(r"W\s*=\s*([-+0-9.eE]+)")
 
 

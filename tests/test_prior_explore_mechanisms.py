@@ -1,0 +1,99 @@
+"""Exploration restarts from stored simulator states and the novelty cut: what they do to the buffer,
+that a stopped exploration with restarts continues to the same buffer, and the refusals."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from forge.errors import ConfigError, ForgeError
+from forge.prior import PriorConfig
+from forge.prior.exploration import _familiar, explore
+from forge.prior.physics import physics_state_of
+
+from test_prior_resume import during_episode, same_buffers, signals_restored, tiny_config  # noqa: F401
+
+
+def test_a_mujoco_state_saved_and_set_gives_the_same_observation_and_future():
+    env = gym.make("HalfCheetah-v5")
+    physics = physics_state_of(env)
+    assert physics is not None and physics.size == 9 + 9
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(np.full(6, 0.5, np.float32))
+    saved, obs = physics.snapshot(env), env.unwrapped._get_obs()
+    after = env.step(np.full(6, -0.3, np.float32))[0]
+    env.reset(seed=7)  # somewhere else entirely
+    physics.restore(env, saved)
+    assert np.array_equal(env.unwrapped._get_obs(), obs)
+    assert np.allclose(env.step(np.full(6, -0.3, np.float32))[0], after)
+    env.close()
+    assert physics_state_of(gym.make("CartPole-v1")) is None  # no MuJoCo state to set
+
+
+def test_familiar_compares_the_last_n_novelties_with_the_recent_batches():
+    recent = [1.0, 3.0]  # mean 2
+    assert not _familiar([0.1, 0.1], 3, 0.25, recent)  # fewer than N states yet
+    assert _familiar([5.0, 0.4, 0.4, 0.4], 3, 0.25, recent)  # last three: mean 0.4 < 0.5
+    assert not _familiar([0.4, 0.4, 0.7], 3, 0.25, recent)  # mean 0.5, not below
+
+
+def test_restarts_begin_episodes_at_stored_states_and_resume_to_the_same_buffer(tmp_path, monkeypatch,
+                                                                                signals_restored):  # noqa: F811
+    cfg = tiny_config(**{"explore.restart_prob": 1.0, "explore.restart_pool": 16, "explore.episode_steps": 50})
+    reference, summary = explore("cheetah", cfg, progress=False, device="cpu")
+    episodes = reference.episodes()
+    assert summary["restarts"] > 0 and summary["episodes"] == len(episodes) == 12
+    # every episode after the random-action phase (300 steps, six 50-step episodes) starts where an
+    # earlier transition ended, not at a reset
+    stored = reference.next_observations
+    for ep in episodes[6:]:
+        first = reference.observations[ep.start]
+        assert np.any(np.all(np.isclose(stored[: ep.start], first, atol=1e-6), axis=1)), ep.start
+    for ep in episodes[:6]:
+        first = reference.observations[ep.start]
+        assert not np.any(np.all(np.isclose(stored[: ep.start], first, atol=1e-6), axis=1))
+
+    def crash():
+        raise RuntimeError("the machine went away")
+
+    directory = tmp_path / "partial"
+    during_episode(monkeypatch, 9, crash)
+    with pytest.raises(RuntimeError):
+        explore("cheetah", cfg, progress=False, device="cpu", checkpoint_dir=directory, checkpoint_every=100)
+    monkeypatch.undo()
+    resumed, again = explore("cheetah", cfg, progress=False, device="cpu", checkpoint_dir=directory)
+    same_buffers(resumed, reference)
+    assert again["restarts"] == summary["restarts"]
+
+
+def test_the_novelty_cut_shortens_episodes_whose_states_grew_familiar():
+    base, _ = explore("cheetah", tiny_config(), progress=False, device="cpu")
+    cut, summary = explore("cheetah", tiny_config(**{"explore.novelty_cut_steps": 10, "explore.novelty_cut_frac": 0.99}),
+                           progress=False, device="cpu")
+    assert summary["novelty_cuts"] > 0
+    assert cut.num_episodes > base.num_episodes and len(cut) == len(base) == 600
+    assert not cut.terminated.any()  # a cut is a truncation: HILP and psi bootstrap through it
+    # the random-action phase is never cut (there is no novelty yardstick before the first update)
+    assert np.array_equal(cut.observations[:300], base.observations[:300])
+
+
+def test_restart_and_cut_settings_are_checked():
+    with pytest.raises(ConfigError, match=r"explore.restart_prob must lie in"):
+        PriorConfig().replace(**{"explore.restart_prob": 1.5})
+    with pytest.raises(ConfigError, match="explore.novelty_cut_frac must lie strictly between"):
+        PriorConfig().with_strings(["explore.novelty_cut_frac=1"])
+    with pytest.raises(ConfigError, match="explore.restart_pool must be >= 1"):
+        PriorConfig().replace(**{"explore.restart_pool": 0})
+    # a prior made before these settings existed was made without them
+    assert PriorConfig.from_dict({"seed": 3}).explore.restart_prob == 0.0
+
+
+def test_restarts_in_an_env_whose_state_cannot_be_set_are_refused(monkeypatch):
+    import forge.prior.exploration as exploration
+
+    monkeypatch.setattr(exploration, "physics_state_of", lambda env: None)
+    with pytest.raises(ForgeError, match="explore.restart_prob=0.5 starts episodes from stored simulator states.*"
+                                         "use explore.restart_prob=0"):
+        explore("cheetah", tiny_config(**{"explore.restart_prob": 0.5}), progress=False, device="cpu")
