@@ -97,3 +97,22 @@ def test_restarts_in_an_env_whose_state_cannot_be_set_are_refused(monkeypatch):
     with pytest.raises(ForgeError, match="explore.restart_prob=0.5 starts episodes from stored simulator states.*"
                                          "use explore.restart_prob=0"):
         explore("cheetah", tiny_config(**{"explore.restart_prob": 0.5}), progress=False, device="cpu")
+
+
+def test_forge_collect_records_a_prior_s_random_skills_for_a_skill_round(shipped_prior_dir, tmp_path):
+    from typer.testing import CliRunner
+
+    from forge.cli import build_app
+    from forge.prior.expert import load_npz
+    from forge.prior.skill_rollouts import random_skills
+
+    z = random_skills(5, 50, seed=3)
+    assert np.allclose(np.linalg.norm(z, axis=1), np.sqrt(50)) and np.array_equal(z, random_skills(5, 50, seed=3))
+    out = tmp_path / "skills.npz"
+    res = CliRunner().invoke(build_app(), ["collect", str(shipped_prior_dir), "--task", "cheetah-run", "--episodes", "2",
+                                           "--out", str(out), "--seed", "4"])
+    assert res.exit_code == 0, res.output
+    assert "2 random-skill episode(s)" in " ".join(res.output.split())
+    episodes = load_npz(out)
+    assert len(episodes) == 2 and all(len(e.observations) == 1000 for e in episodes)
+    assert not np.allclose(episodes[0].actions[:50], episodes[1].actions[:50])  # two skills, two behaviours

@@ -53,25 +53,36 @@ def register(app: typer.Typer) -> None:
 
     @app.command("collect")
     def collect_command(
-        source: Path = typer.Argument(..., help="A run directory (its fittest policy), an individual's folder or a checkpoint."),
+        source: Path = typer.Argument(..., help="A run directory (its fittest policy), an individual's folder, a checkpoint, "
+                                      "or a prior directory (its pi0 for a random skill per episode)."),
         task: str = typer.Option(..., "--task", help="Task whose env the episodes are recorded in."),
         episodes: int = typer.Option(10, "--episodes", help="Episodes to record."),
         out: Path = typer.Option(..., "--out", help="Output .npz (what `forge pretrain --expert FILE.npz` reads)."),
-        seed: int = typer.Option(0, "--seed", help="Reset seed of the first episode."),
+        seed: int = typer.Option(0, "--seed", help="Reset seed of the first episode (and, for a prior, of its skills)."),
+        skill_noise: float = typer.Option(0.2, "--skill-noise", help="With a prior: Gaussian noise on pi0's [-1, 1] actions."),
         device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
     ) -> None:
-        """Record episodes of a trained policy, with every reward input, as expert data for pretraining."""
+        """Record episodes of a trained policy (or of a prior's skills), with every reward input, as data for pretraining."""
 
         def run() -> None:
             from forge.device import resolve_device
-            from forge.adapt.policy import policy_from_any
             from forge.prior import collect_episodes
+            from forge.prior.artifact import MANIFEST, open_prior
             from forge.tasks import get_task
 
             spec = get_task(task)
-            policy, _meta = policy_from_any(str(source), spec, resolve_device(device))
-            path = collect_episodes(spec, policy, episodes, seed, out)
-            stdout.print(f"wrote {episodes} episode(s) of {spec.name} to {path}")
+            if (source / MANIFEST).is_file():  # a prior: a round of skill-conditioned exploration
+                from forge.prior.skill_rollouts import skill_policies
+
+                prior = open_prior(source, spec.embodiment, resolve_device(device))
+                policy, what = skill_policies(prior, episodes, skill_noise, seed), "random-skill"
+            else:
+                from forge.adapt.policy import policy_from_any
+
+                policy, _meta = policy_from_any(str(source), spec, resolve_device(device))
+                what = "policy"
+            path = collect_episodes(spec, policy, episodes, seed, out, source="skill" if what != "policy" else "expert")
+            stdout.print(f"wrote {episodes} {what} episode(s) of {spec.name} to {path}")
 
         guard(run)
 
