@@ -30,7 +30,7 @@ def register(app: typer.Typer) -> None:
         ),
         seed: Optional[int] = typer.Option(None, "--seed", help="Random seed."),
         device: Optional[str] = typer.Option(None, "--device", help="auto, cpu or cuda[:N]."),
-        overrides: Optional[List[str]] = typer.Option(None, "--set", help="Override any PriorConfig field: key=value (repeatable)."),
+        overrides: Optional[List[str]] = typer.Option(None, "--set", help="Override any PriorConfig setting by its path, e.g. batch_size=128, explore.steps=5000, phi.lr=1e-4, rnd.hidden=128 (repeatable)."),
         checkpoint_every: int = typer.Option(
             10_000, "--checkpoint-every", help="Save exploration every N env steps and training every N gradient steps (0: only on Ctrl-C/SIGTERM); a rerun continues."
         ),
