@@ -75,14 +75,14 @@ def register(app: typer.Typer) -> None:
                 from forge.prior.skill_rollouts import skill_policies
 
                 prior = open_prior(source, spec.embodiment, resolve_device(device))
-                policy, what = skill_policies(prior, episodes, skill_noise, seed), "random-skill"
+                policy, tag, what = skill_policies(prior, episodes, skill_noise, seed), "skill", "random-skill "
             else:
                 from forge.adapt.policy import policy_from_any
 
                 policy, _meta = policy_from_any(str(source), spec, resolve_device(device))
-                what = "policy"
-            path = collect_episodes(spec, policy, episodes, seed, out, source="skill" if what != "policy" else "expert")
-            stdout.print(f"wrote {episodes} {what} episode(s) of {spec.name} to {path}")
+                tag, what = "expert", ""
+            path = collect_episodes(spec, policy, episodes, seed, out, source=tag)
+            stdout.print(f"wrote {episodes} {what}episode(s) of {spec.name} to {path}")
 
         guard(run)
 

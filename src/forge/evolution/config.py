@@ -171,8 +171,11 @@ class RunConfig:
                 f"method {self.evolution.method} fine-tunes a skill prior; pass --prior DIR "
                 "(make one with forge pretrain)"
             )
-        _require_type(self.adapt, "adapt", "forge.adapt.config", "AdaptConfig", "AdaptConfig.from_preset('cpu', lr=1e-4)")
-        _require_type(self.llm, "llm", "forge.designers.llm_config", "LLMConfig", "LLMConfig(model='m')")
+        from forge.adapt.config import AdaptConfig
+        from forge.designers.llm_config import LLMConfig
+
+        _require_type(self.adapt, "adapt", AdaptConfig, "AdaptConfig.from_preset('cpu', lr=1e-4)")
+        _require_type(self.llm, "llm", LLMConfig, "LLMConfig(model='m')")
         if not isinstance(self.trainer_options, Mapping):
             raise ConfigError(f"trainer_options must be a mapping of settings, got {self.trainer_options!r}")
         self.adapt_config()  # the preset exists
@@ -271,14 +274,10 @@ class RunConfig:
             raise ConfigError(f"invalid run configuration: {exc}") from None
 
 
-def _require_type(value: Any, name: str, module: str, type_name: str, example: str) -> None:
-    """``value`` is None or an instance of ``module.type_name``; a mapping gets the way to pass one."""
-    if value is None:
-        return
-    import importlib
-
-    if not isinstance(value, getattr(importlib.import_module(module), type_name)):
-        raise ConfigError(f"RunConfig.{name} must be None or of type {type_name} (e.g. {example}), got "
+def _require_type(value: Any, name: str, kind: type, example: str) -> None:
+    """``value`` is None or a ``kind``; a mapping gets the way to pass one."""
+    if value is not None and not isinstance(value, kind):
+        raise ConfigError(f"RunConfig.{name} must be None or of type {kind.__name__} (e.g. {example}), got "
                           f"{type(value).__name__}; settings as a mapping go through RunConfig.from_dict or "
                           f"build_run_config(overrides=[...])")
 
