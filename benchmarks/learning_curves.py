@@ -80,11 +80,12 @@ class CellResult:
     start_used: str | None = None
     held_episodes: int | None = None  # FORGE starts: training episodes that held a pose (docs/adapt.md)
     episodes: int | None = None
+    pose_probes: list[dict[str, Any]] | None = None  # FORGE starts with pose_probe_every set: each probe
 
     def to_json(self) -> str:
         d = {"key": self.cell.key(), "cell": asdict(self.cell), "marks": [asdict(m) for m in self.marks],
              "skill_r2": self.skill_r2, "start_used": self.start_used, "held_episodes": self.held_episodes,
-             "episodes": self.episodes}
+             "episodes": self.episodes, "pose_probes": self.pose_probes}
         return json.dumps(d)
 
 
@@ -158,6 +159,7 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
             score(0)
         metrics = tuner.train(budget, on_step).metrics
         result.held_episodes, result.episodes = int(metrics["held_episodes"]), len(metrics["episodes"])
+        result.pose_probes = metrics["pose_probes"] or None
     if progress_queue is not None and clock["steps"] > clock["reported"]:
         progress_queue.put(clock["steps"] - clock["reported"])
     return result.to_json()

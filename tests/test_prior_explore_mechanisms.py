@@ -116,3 +116,32 @@ def test_forge_collect_records_a_prior_s_random_skills_for_a_skill_round(shipped
     episodes = load_npz(out)
     assert len(episodes) == 2 and all(len(e.observations) == 1000 for e in episodes)
     assert not np.allclose(episodes[0].actions[:50], episodes[1].actions[:50])  # two skills, two behaviours
+
+
+def test_the_alive_bonus_adds_to_the_novelty_of_every_step_that_does_not_end_in_a_fall(monkeypatch):
+    from pathlib import Path
+
+    from forge.prior.td3_explorer import TD3Explorer
+    from forge.tasks import load_task_file
+
+    load_task_file(Path(__file__).parents[1] / "examples" / "walker2d.py")  # a body that falls within ~20 steps
+    seen: list[tuple[np.ndarray, np.ndarray]] = []
+    update = TD3Explorer.update
+
+    def recording(self, obs, act, rew, nxt, not_done):
+        seen.append((rew.numpy().copy(), not_done.numpy().copy()))
+        return update(self, obs, act, rew, nxt, not_done)
+
+    monkeypatch.setattr(TD3Explorer, "update", recording)
+    firsts = []
+    for bonus in (0.0, 2.0):
+        seen.clear()
+        explore("walker2d", tiny_config(**{"explore.steps": 340, "explore.alive_bonus": bonus}), progress=False,
+                device="cpu")
+        firsts.append(seen[0])
+    (plain, nd), (with_bonus, nd_again) = firsts  # the first update: same batch, same novelty
+    assert np.array_equal(nd, nd_again) and (nd == 0).any() and (nd == 1).any()
+    np.testing.assert_allclose(with_bonus - plain, 2.0 * nd, atol=1e-6)
+    with pytest.raises(ConfigError, match="explore.alive_bonus must be >= 0"):
+        PriorConfig().replace(**{"explore.alive_bonus": -1.0})
+    assert PriorConfig.from_dict({"seed": 3}).explore.alive_bonus == 0.0  # priors made before it had none

@@ -43,6 +43,15 @@ class AdaptConfig:
     """Learn Q_res, the part of r that phi~^T z* misses, as one more output of psi's network."""
     residual_weight: float = 1.0
     """Weight of the residual loss beside psi's (each divided by a running mean of its own size)."""
+    actor_warmup: int = 0
+    """FORGE learner: critic updates (one per env step) before the actor's first update. Until then the
+    actor stays the one it started from (pi0's zero-shot skill, or the parent's policy) while psi and
+    the residual learn the child's reward on the child's own states; 0 updates the actor from the start."""
+    actor_anchor: float = 0.0
+    """FORGE learner: weight of a pull of the actor's actions towards those of the actor it started
+    from (TD3+BC's form: the value term divided by its mean size, plus this weight times the squared
+    action difference on the batch's states). Keeps a good zero-shot skill while the critic adapts;
+    0 (the default) leaves the actor free."""
     train_actor: bool = True
     """False: policy evaluation only (diagnostics, value-error measurements)."""
     initial_policy: str = "prior"
@@ -65,6 +74,12 @@ class AdaptConfig:
     steps and its last ``hold_window`` observations stayed within ``hold_range`` prior-buffer stds."""
     hold_range: float = 1.0
     """See ``hold_window``: how far (in stds of the prior's buffer) an entry may range in a held pose."""
+    pose_probe_every: int = 0
+    """FORGE learner: every this many env steps, the next training episode begins with the deterministic
+    policy (the one evaluation runs) and switches to noisy actions once it holds a pose, or after
+    ``2 * hold_window`` steps if it does not. 0: never. Noisy episodes never reach the pose the
+    deterministic policy settles in, so without probes its states never enter the buffer
+    (docs/adapt.md, "Holding a pose")."""
     # SB3 SAC baselines (REvolve-auto, inherit-only)
     sac_lr: float = 3e-4
     """SB3 SAC learning rate."""
@@ -102,6 +117,9 @@ class AdaptConfig:
             require(0.0 < getattr(self, name) <= 1.0, f"adapt.{name}", "lie in (0, 1]", getattr(self, name))
         require(self.hold_window >= 2, "adapt.hold_window", "be at least 2", self.hold_window)
         require(self.hold_range > 0, "adapt.hold_range", "be positive", self.hold_range)
+        require(self.pose_probe_every >= 0, "adapt.pose_probe_every", "be 0 or more", self.pose_probe_every)
+        require(self.actor_warmup >= 0, "adapt.actor_warmup", "be 0 or more", self.actor_warmup)
+        require(self.actor_anchor >= 0, "adapt.actor_anchor", "be 0 or more", self.actor_anchor)
         for name in ("noise_std", "noise_clip", "ridge", "sac_learning_starts"):
             require(getattr(self, name) >= 0, f"adapt.{name}", "be 0 or more", getattr(self, name))
         for name in ("online_capacity", "sac_hidden"):

@@ -178,6 +178,8 @@ class SFFineTuner:
             self.actor, self.sf = fresh_networks(self.actor, self.sf)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.sf_target = copy.deepcopy(self.sf).requires_grad_(False)
+        # the actor the child started from, which ``actor_anchor`` pulls the actor back towards
+        self.actor_start = copy.deepcopy(self.actor).requires_grad_(False) if config.actor_anchor > 0 else None
         self.actor_opt = make_adam(self.actor.parameters(), config.lr)
         self.sf_opt = make_adam(self.sf.parameters(), config.lr)
         # parameter lists are built once: walking module trees every step is measurable overhead
@@ -246,9 +248,16 @@ class SFFineTuner:
                              (q_pred - targets.q).pow(2).mean())
 
         self.updates += 1
-        if cfg.train_actor and self.updates % cfg.actor_delay == 0:
-            q = self.sf.value(obs, self.actor(obs, z_hat), z_hat, z, residual=cfg.residual_critic)
+        if cfg.train_actor and self.updates > cfg.actor_warmup and self.updates % cfg.actor_delay == 0:
+            action_now = self.actor(obs, z_hat)
+            q = self.sf.value(obs, action_now, z_hat, z, residual=cfg.residual_critic)
             actor_loss = -q.min(0).values.mean()
+            if self.actor_start is not None:
+                # TD3+BC's form: the value term in units of its own size, plus the pull towards the start
+                with torch.no_grad():
+                    action_start = self.actor_start(obs, z_hat)
+                actor_loss = (actor_loss / q.min(0).values.abs().mean().detach().clamp_min(1e-6)
+                              + cfg.actor_anchor * (action_now - action_start).pow(2).mean())
             actor_only_step(self.actor_opt, actor_loss, self._actor_params)
             stats.add_actor(actor_loss.detach())
             polyak_params(*self._polyak_actor, cfg.tau)
@@ -287,9 +296,10 @@ class SFFineTuner:
         obs_np, _ = env.reset(seed=self.seed)
         obs = torch.as_tensor(obs_np, dtype=torch.float32, device=device)
         ep_return, ep_len, last_fit = 0.0, 0, 0
+        probe = PoseProbe(cfg.pose_probe_every, cfg.hold_window)
         start = window_start = time.perf_counter()
         for step in range(1, budget + 1):
-            a = self.act(obs, noise=True)
+            a = self.act(obs, noise=not probe.active)
             env_action = scale.to_env(a.cpu().numpy())
             next_np, _, terminated, truncated, info = env.step(env_action)
             r, _ = self.reward.step_reward(env, next_np, env_action, info)
@@ -299,10 +309,13 @@ class SFFineTuner:
             online.add(obs, a, next_obs, phi_next, r, terminated)
             ep_return += r
             ep_len += 1
+            if probe.active and probe.due_check(ep_len):
+                probe.observe(step, ep_len, self._held_pose(online, ep_len))
             if terminated or truncated:
                 self.reward.end_episode()
                 episodes.append({"env_steps": step, "return": ep_return, "length": ep_len,
                                  "held_pose": self._held_pose(online, ep_len)})
+                probe.episode_ended(step, ep_len)
                 next_np, _ = env.reset()
                 next_obs = torch.as_tensor(next_np, dtype=torch.float32, device=device)
                 ep_return, ep_len = 0.0, 0
@@ -336,9 +349,46 @@ class SFFineTuner:
             "offline_rows": len(self.offline),
             "offline_per_batch": self.n_off,
             "held_episodes": sum(bool(e["held_pose"]) for e in episodes),
+            "pose_probes": probe.records,
             "start": self.start,
         }
         return FineTuneResult(actor=self.actor, sf=self.sf, fit=self.fit, metrics=metrics)
+
+
+class PoseProbe:
+    """When the training loop acts with the deterministic policy to look for a held pose.
+
+    A probe begins with the first episode after every ``every`` env steps. It acts deterministically
+    until the episode holds a pose (checked every :attr:`CHECK_EVERY` steps once ``window`` steps are
+    in), then noise resumes from that pose for the rest of the episode; after ``2 * window`` steps
+    without a hold the probe ends the same way. So the states the deterministic policy settles in, and
+    what follows when it is pushed out of them, reach the critic as real transitions with their real
+    rewards, instead of being values it extrapolates to."""
+
+    CHECK_EVERY = 10
+
+    def __init__(self, every: int, window: int):
+        self.every, self.window = int(every), int(window)
+        self.next_at = self.every
+        self.active = False  # the first episode is never a probe: there is nothing learned to probe yet
+        self.records: list[dict[str, int | bool]] = []
+
+    def due_check(self, ep_len: int) -> bool:
+        return ep_len >= self.window and ep_len % self.CHECK_EVERY == 0
+
+    def observe(self, step: int, ep_len: int, held: bool) -> None:
+        if held or ep_len >= 2 * self.window:
+            self.records.append({"env_steps": step, "held": bool(held), "steps": ep_len})
+            self.active = False
+
+    def episode_ended(self, step: int, ep_len: int) -> None:
+        """An episode ended; a probe running in it ends unheld, and the next one may start."""
+        if self.active:
+            self.records.append({"env_steps": step, "held": False, "steps": ep_len})
+        self.active = self.every > 0 and step >= self.next_at
+        if self.active:
+            while self.next_at <= step:
+                self.next_at += self.every
 
 
 def starting_point(config: AdaptConfig, skill_r2: float) -> str:

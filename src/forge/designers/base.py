@@ -65,8 +65,9 @@ class Proposal:
 class ParentInfo:
     """What a designer may know about a parent: its code, its fitness and how its components behaved.
 
-    ``component_stats`` is already rendered text (the reward package formats it), so designers do not
-    depend on how statistics are stored. ``fitness`` may be ``None`` (e.g. a file given on the
+    ``component_stats`` and ``behaviour`` are already rendered text (the reward package and
+    :func:`forge.tasks.holding.describe_held_pose` format them), so designers do not depend on how
+    results are stored. ``fitness`` may be ``None`` (e.g. a file given on the
     command line); a designer running with ``no_fitness`` never shows it.
     """
 
@@ -74,6 +75,7 @@ class ParentInfo:
     source: str
     fitness: float | None = None
     component_stats: str = ""
+    behaviour: str = ""  # what evaluation saw its policy do, rendered (e.g. that the body held one pose)
 
 
 @runtime_checkable

@@ -211,6 +211,8 @@ def render_parent(parent: ParentInfo, label: str, *, show_fitness: bool) -> str:
     lines = [f"### Reward function {label}"]
     if show_fitness and parent.fitness is not None:
         lines.append(f"Fitness (task score of the policy it trained): {format_fitness(parent.fitness)}")
+    if show_fitness and parent.behaviour:
+        lines.append(f"How its policy behaved in evaluation: {parent.behaviour}")
     lines += ["```python", parent.source.strip("\n"), "```"]
     stats = parent.component_stats.strip()
     lines.append("Component statistics recorded during training:")

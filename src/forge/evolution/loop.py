@@ -56,6 +56,7 @@ from forge.execution.base import Executor, JobStream
 from forge.execution.jobs import CandidateJob, task_file_payload
 from forge.rewards.stats import format_component_stats
 from forge.stopping import stopped_by
+from forge.tasks.holding import describe_held_pose
 from forge.tasks.spec import TaskSpec
 
 log = logging.getLogger(__name__)
@@ -331,6 +332,7 @@ class Evolution:
             source=self.store.reward_source(ident),
             fitness=float(fitness) if self.method.show_fitness else None,
             component_stats=format_component_stats(stats) if stats else "",
+            behaviour=describe_held_pose(self.store.read_result(ident).get("evaluation", {}).get("held_pose", [])),
         )
 
     def _propose(self, plans: Sequence[ChildPlan], db: dbf.Database, generation_plans: Sequence[ChildPlan],

@@ -81,6 +81,7 @@ class ExploreConfig:
     restart_pool: int = 256  # stored states drawn for a restart; the most novel one is where the episode starts
     novelty_cut_steps: int = 0  # cut an episode once its last N states were all familiar (0: never)
     novelty_cut_frac: float = 0.25  # "familiar": mean novelty of those N below this fraction of the recent mean
+    alive_bonus: float = 0.0  # added to the novelty of every step that does not end the episode by termination
 
     def __post_init__(self) -> None:
         check_field_types(self, "explore.")
@@ -94,6 +95,8 @@ class ExploreConfig:
             raise ConfigError(f"explore.restart_prob must lie in [0, 1], got {self.restart_prob}")
         if self.restart_pool < 1 or self.novelty_cut_steps < 0:
             raise ConfigError("explore.restart_pool must be >= 1 and explore.novelty_cut_steps >= 0")
+        if self.alive_bonus < 0:
+            raise ConfigError(f"explore.alive_bonus must be >= 0, got {self.alive_bonus}")
         if not 0.0 < self.novelty_cut_frac < 1.0:
             raise ConfigError(f"explore.novelty_cut_frac must lie strictly between 0 and 1, got {self.novelty_cut_frac}")
 
@@ -258,7 +261,7 @@ RETIRED_KEYS = frozenset({"extra"})
 BEFORE_KEYS_EXISTED: dict[str, Any] = {"explore.episode_steps": 0, "explore.truncate_stuck": 0,
                                         "phi.bound_targets": 0, "phi.loss": "mse", "explore.restart_prob": 0.0,
                                         "explore.restart_pool": 256, "explore.novelty_cut_steps": 0,
-                                        "explore.novelty_cut_frac": 0.25}
+                                        "explore.novelty_cut_frac": 0.25, "explore.alive_bonus": 0.0}
 """How a prior was made before these settings were recorded (its directory lacks them)."""
 
 

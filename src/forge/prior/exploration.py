@@ -204,7 +204,8 @@ class _Exploration:
                 idx = torch.randint(0, step, (config.explore.batch_size,), device=device)
                 r = rnd.update(nxt_t[idx])
                 if step > config.explore.seed_steps:
-                    agent.update(obs_t[idx], act_t[idx], r, nxt_t[idx], nd_t[idx])
+                    bonus = config.explore.alive_bonus
+                    agent.update(obs_t[idx], act_t[idx], r + bonus * nd_t[idx] if bonus else r, nxt_t[idx], nd_t[idx])
                 recent_reward.append(float(r.mean()))
                 recent_reward = recent_reward[-50:]
             if step % 250 == 0 or step == total:

@@ -11,6 +11,8 @@ every noisy training episode ranged over 3.5 std or more.
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 
 HOLD_WINDOW = 100
@@ -26,3 +28,14 @@ def holds_pose(observations: np.ndarray, scale: np.ndarray, window: int = HOLD_W
     last = obs[-window:]
     spread = (last.max(0) - last.min(0)) / np.maximum(np.asarray(scale, dtype=np.float64), 1e-6)
     return bool(spread.max() < max_range)
+
+
+def describe_held_pose(held: Sequence[bool]) -> str:
+    """The sentence a reward designer reads about a parent whose evaluation held a pose ("" when none
+    did): the fitness alone cannot tell a policy that stopped from one that is slow to start."""
+    n, k = len(held), sum(bool(h) for h in held)
+    if not k:
+        return ""
+    which = "every one" if k == n else f"{k} of {n}"
+    return (f"in {which} of its evaluation episodes the body stopped moving and held one still pose to the end "
+            "(over the final steps no observation entry changed by more than its typical spread).")
