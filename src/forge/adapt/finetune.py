@@ -250,13 +250,13 @@ class SFFineTuner:
         self.updates += 1
         if cfg.train_actor and self.updates > cfg.actor_warmup and self.updates % cfg.actor_delay == 0:
             action_now = self.actor(obs, z_hat)
-            q = self.sf.value(obs, action_now, z_hat, z, residual=cfg.residual_critic)
-            actor_loss = -q.min(0).values.mean()
+            q = self.sf.value(obs, action_now, z_hat, z, residual=cfg.residual_critic).min(0).values
+            actor_loss = -q.mean()
             if self.actor_start is not None:
                 # TD3+BC's form: the value term in units of its own size, plus the pull towards the start
                 with torch.no_grad():
                     action_start = self.actor_start(obs, z_hat)
-                actor_loss = (actor_loss / q.min(0).values.abs().mean().detach().clamp_min(1e-6)
+                actor_loss = (actor_loss / q.abs().mean().detach().clamp_min(1e-6)
                               + cfg.actor_anchor * (action_now - action_start).pow(2).mean())
             actor_only_step(self.actor_opt, actor_loss, self._actor_params)
             stats.add_actor(actor_loss.detach())
