@@ -44,7 +44,8 @@ def test_linear_shadow_is_fitted_exactly_and_checks_its_input(prior):
         reward.batch_reward({"action": np.zeros((3, 6))})
 
 
-def test_fine_tuning_from_pi0_raises_the_return_of_a_linear_reward(prior):
+def gains_under_the_linear_shadow(prior, seeds: tuple[int, ...]) -> list[float]:
+    """The rise of the linear reward's return over 5000 fine-tuning steps from pi0/psi0, per seed."""
     torch.set_num_threads(1)
     task = get_task("cheetah-run")
     reward, _ = LinearFeatureReward.shadow_of(prior, np.asarray(prior.buffer.next_observations)[:, 8])
@@ -53,7 +54,7 @@ def test_fine_tuning_from_pi0_raises_the_return_of_a_linear_reward(prior):
     # only 0.43 in 5000 steps (seed 0: 2.19), recorded in benchmarks/RESULTS.md.
     config = AdaptConfig.from_preset("cpu", actor_delay=2, batch_size=256)
     gains = []
-    for seed in (0, 1):
+    for seed in seeds:
         tuner = SFFineTuner(prior, task, reward, config, seed=seed)
         assert tuner.fit.r2 > 0.999  # skill inference recovers the reward exactly
         assert tuner.start == "prior"
@@ -61,8 +62,21 @@ def test_fine_tuning_from_pi0_raises_the_return_of_a_linear_reward(prior):
         zero_shot = mean_linear_reward(task, tuner.policy(), reward)
         tuner.train(5000)
         gains.append(mean_linear_reward(task, tuner.policy(), reward) - zero_shot)
-    # measured on the shipped v2 prior with the cpu preset (half of each batch offline): after 3000
-    # steps the return has moved by -0.2 ... +0.05, after 5000 it has risen by 2.45 and 2.55
+    return gains
+
+
+# Measured on the shipped v2 prior with these settings (half of each batch offline): after 3000 steps
+# the return has moved by -0.2 ... +0.05, after 5000 it has risen by 2.45 (seed 0) and 2.55 (seed 1).
+
+
+def test_fine_tuning_from_pi0_raises_the_return_of_a_linear_reward(prior):
+    (gain,) = gains_under_the_linear_shadow(prior, (0,))
+    assert gain > 1.5, gain
+
+
+@pytest.mark.slow
+def test_fine_tuning_raises_the_linear_return_on_a_second_seed_too(prior):
+    gains = gains_under_the_linear_shadow(prior, (0, 1))
     assert min(gains) > 1.0 and max(gains) > 1.5, gains
 
 

@@ -67,9 +67,11 @@ def test_crossq_is_a_from_scratch_start_in_the_table(lc):
 @pytest.mark.parametrize("start", ["sac", "crossq"])
 def test_a_task_file_task_trains_from_scratch_on_its_own_reward_file(lc, start):
     """The user-task path: a task registered by a file, a reward program file, a from-scratch learner."""
-    cell = lc.Cell("walker2d_reward", start, 0, "", (300,), 1, (), "walker2d-distance",
+    # CrossQ's library-default critics (2 x 1024) update about ten times a second on one core: a shorter budget
+    budget = 300 if start == "sac" else 130
+    cell = lc.Cell("walker2d_reward", start, 0, "", (budget,), 1, (), "walker2d-distance",
                    str(EXAMPLES / "walker2d_reward.py"), (str(EXAMPLES / "walker2d.py"),))
     result = json.loads(lc.run_cell(cell))
-    assert result["key"] == cell.key() and [m["env_steps"] for m in result["marks"]] == [300]
+    assert result["key"] == cell.key() and [m["env_steps"] for m in result["marks"]] == [budget]
     mark = result["marks"][0]
     assert abs(mark["fitness"]) < 5.0 and 1 <= mark["mean_length"] <= 1000  # metres in one short episode

@@ -116,7 +116,10 @@ STOPS = {
 }
 
 
-@pytest.mark.parametrize("stop", list(STOPS))
+# the SIGTERM case runs with the slow tests: the default suite stops an experiment by SIGTERM
+# (tests/test_experiment.py) and an evolution by Ctrl-C here
+@pytest.mark.parametrize("stop", [pytest.param(name, marks=pytest.mark.slow) if name != "ctrl-c" else name
+                                  for name in STOPS])
 def test_ctrl_c_or_sigterm_stops_cleanly_and_resume_finishes(tmp_path, stop):
     sig, whole_group, named = STOPS[stop]
     run = tmp_path / "int"

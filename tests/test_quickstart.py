@@ -1,5 +1,6 @@
 """The quickstart path end to end at toy size: prior made and cached once, evolution, report."""
 
+import dataclasses
 import json
 
 
@@ -25,9 +26,10 @@ def test_quickstart_pretrains_once_then_reuses_the_cached_prior(tmp_path, monkey
 
     calls = []
     monkeypatch.setattr("forge.prior.pretrain", lambda *a, **k: calls.append(a))
-    second = run_quickstart(tmp_path / "run2", settings=TINY)
+    second = run_quickstart(tmp_path / "run2", settings=dataclasses.replace(TINY, generations=1))
     assert calls == []  # the cached prior was reused
-    assert second["best_fitness_per_generation"] == first["best_fitness_per_generation"]  # same seed, same run
+    # same seed, same run: its one generation is the first run's first
+    assert second["best_fitness_per_generation"] == first["best_fitness_per_generation"][:1]
 
 
 def test_quickstart_seed_option_reaches_the_run(monkeypatch, tmp_path):

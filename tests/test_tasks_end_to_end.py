@@ -25,7 +25,10 @@ def forge(*args: str) -> str:
     return result.output
 
 
-@pytest.mark.parametrize("task", list(TASKS))
+# humanoid-standup shares its body, its prior and every step of the loop with humanoid-locomotion and
+# its episodes never end early (the longest of the three): it runs with the slow tests
+@pytest.mark.parametrize("task", [pytest.param(t, marks=pytest.mark.slow) if t == "humanoid-standup" else t
+                                  for t in TASKS])
 def test_task_end_to_end(task, tmp_path):
     prior = tmp_path / "prior"
     forge("pretrain", "--embodiment", TASKS[task], "--preset", "cpu", "--explore-steps", "600", "--train-steps", "30",
