@@ -21,5 +21,7 @@ TASK = gym_task(
     description="A four-legged robot (Gymnasium Ant-v5) that should walk along +x; the episode ends when the "
                 "torso leaves the height range 0.2-1.0 m.",
     embodiment="ant",
-    eval_episodes=2,
+    # one deterministic episode of the same policy travels anywhere from -4 to 13 m (benchmarks/RESULTS.md,
+    # "How noisy one Ant evaluation is"): two episodes would rank children mostly by luck
+    eval_episodes=5,
 )

@@ -1,0 +1,241 @@
+"""Why does fine-tuning leave a good zero-shot start? Five measurements of a prior's pi(., z*) under one reward.
+
+When pi0 already does what the fitness asks and fine-tuning undoes it, the cause can be the evaluation
+(too few episodes to tell), the skill (the behaviour changes a lot with small changes of z, so every
+refit of z* moves it), the critic (its gradient points somewhere wrong) or the reward (the critic is
+right, and the reward prefers something else). This script measures each, for any task, reward program
+and prior:
+
+1. ``zero_shot``: fitness, reward return and effort of every deterministic evaluation episode;
+2. ``rotations``: fitness when z* is turned by a few degrees in random directions;
+3. ``refit``: how far refits of z* on the child's own rows (``--refit-steps`` env steps of the frozen
+   start, refitted every ``refit_every``) turn z*, and the fitness at the refitted z*;
+4. ``critic``: after policy evaluation of the start (the actor frozen, z* fixed) for ``--evaluate-steps``
+   env steps, how the critic's Q(s, a) on the deterministic episodes compares with their discounted
+   returns of the reward;
+5. ``pushes``: return and fitness when every action moves a step of the given length along that
+   critic's dQ/da, the direction the fine-tuned actor climbs: does it raise the reward, the fitness,
+   or one without the other?
+
+Usage (what benchmarks/RESULTS.md records):
+
+    python benchmarks/start_diagnosis.py --task-file examples/ant.py --task ant-distance \\
+        --reward-file examples/ant_reward.py --prior P --set skill_intercept=true --out ant-start.json
+
+The JSON goes to ``--out`` (written atomically); a short summary is printed. One torch thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+EVAL_SEED = 10_000  # the evaluation seeds every learner's fitness uses
+TRUNCATED_TAIL = 200  # steps of a truncated episode left out of the critic comparison (4 horizons at 0.98)
+
+
+def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
+    """G_t = sum_k gamma^k r_{t+k} to the end of the episode."""
+    out = np.zeros(len(rewards), dtype=np.float64)
+    acc = 0.0
+    for t in range(len(rewards) - 1, -1, -1):
+        acc = float(rewards[t]) + gamma * acc
+        out[t] = acc
+    return out
+
+
+def rotated(z: torch.Tensor, degrees: float, generator: torch.Generator) -> torch.Tensor:
+    """z turned by ``degrees`` towards a random direction orthogonal to it, at the same length."""
+    u = torch.randn(z.shape, generator=generator, dtype=z.dtype)
+    u = u - (u @ z) / (z @ z) * z
+    u = u / u.norm() * z.norm()
+    angle = math.radians(degrees)
+    return math.cos(angle) * z + math.sin(angle) * u
+
+
+def describe(task, reward, episodes) -> list[dict[str, float]]:
+    """Per episode: the task's fitness, the candidate reward's return, length and mean squared action (env units)."""
+    rows = []
+    for e in episodes:
+        rewards, _ = reward.batch_reward(e.reward_inputs)
+        rows.append({"fitness": float(task.fitness(e.signals)), "return": float(np.sum(rewards)), "length": e.length,
+                     "mean_sq_action": float(np.mean(np.sum(np.square(e.actions), axis=-1)))})
+    return rows
+
+
+def summary(rows: list[dict[str, float]]) -> dict[str, Any]:
+    return {"fitness": float(np.mean([r["fitness"] for r in rows])), "return": float(np.mean([r["return"] for r in rows])),
+            "episodes": rows}
+
+
+def pushed_policy(tuner, push: float) -> Callable[[np.ndarray], np.ndarray]:
+    """The deterministic policy with every action moved ``push`` along the critic's normalised dQ/da."""
+    z, z_hat, residual = tuner.fit.z, tuner.fit.z_hat, tuner.cfg.residual_critic
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        o = torch.as_tensor(obs, dtype=torch.float32, device=tuner.device)[None]
+        with torch.no_grad():
+            a = tuner.actor(o, z_hat[None])
+        if push:
+            a = a.clone().requires_grad_(True)
+            q = tuner.sf.value(o, a, z_hat, z, residual=residual).min(0).values.sum()
+            (grad,) = torch.autograd.grad(q, a)
+            a = (a + push * grad / grad.norm().clamp_min(1e-8)).clamp(-1.0, 1.0)
+        return tuner.scale.to_env(a.detach()[0].cpu().numpy())
+
+    return act
+
+
+def critic_against_returns(tuner, task, reward, episodes, gamma: float, tail: int) -> dict[str, float]:
+    """Q(s_t, a_t) against G_t on the deterministic episodes. A truncated episode's last ``tail`` steps are
+    left out: their returns lack the future the critic values."""
+    qs, gs = [], []
+    for e in episodes:
+        rewards, _ = reward.batch_reward(e.reward_inputs)
+        g = discounted_returns(np.asarray(rewards, dtype=np.float64), gamma)
+        keep = e.length if e.terminated else max(e.length - tail, 0)
+        if keep == 0:
+            continue
+        obs = torch.as_tensor(e.observations[:keep], dtype=torch.float32, device=tuner.device)
+        act = torch.as_tensor(tuner.scale.from_env(e.actions[:keep]), dtype=torch.float32, device=tuner.device)
+        with torch.no_grad():
+            q = tuner.sf.value(obs, act.clamp(-1.0, 1.0), tuner.fit.z_hat, tuner.fit.z,
+                               residual=tuner.cfg.residual_critic).min(0).values
+        qs.append(q.cpu().numpy())
+        gs.append(g[:keep])
+    if not qs:
+        return {"steps_compared": 0}
+    q, g = np.concatenate(qs), np.concatenate(gs)
+    corr = float(np.corrcoef(q, g)[0, 1]) if q.std() > 0 and g.std() > 0 else float("nan")
+    return {"steps_compared": int(q.size), "correlation": corr, "q_mean": float(q.mean()), "return_mean": float(g.mean()),
+            "q_std": float(q.std()), "return_std": float(g.std())}
+
+
+def refit_turn(prior, task, reward, config, steps: int, episodes: int, seed: int) -> dict[str, Any]:
+    """Collect ``steps`` env steps with the frozen start, refitting z* as fine-tuning does; the angle it
+    turned and the fitness at the refitted skill."""
+    from forge.adapt.finetune import SFFineTuner
+    from forge.tasks.rollout import rollout
+
+    frozen = config.__class__.from_dict(dict(config.to_dict(), train_actor=False))
+    tuner = SFFineTuner(prior, task, reward, frozen, seed=seed)
+    before = tuner.fit.z_hat.clone()
+    tuner.train(steps)
+    after = tuner.fit.z_hat
+    cosine = float(before @ after / (before.norm() * after.norm()))
+    eps = rollout(task, tuner.policy(), episodes, seed=EVAL_SEED)
+    return {"steps": steps, "refit_every": config.refit_every, "cosine": cosine,
+            "degrees": math.degrees(math.acos(max(-1.0, min(1.0, cosine)))), **summary(describe(task, reward, eps))}
+
+
+def diagnose(task, reward, prior, config, episodes: int, rotations: list[float], directions: int,
+             evaluate_steps: int, pushes: list[float], seed: int = 0, refit_steps: int = 0) -> dict[str, Any]:
+    from forge.adapt.finetune import SFFineTuner
+    from forge.adapt.policy import skill_policy
+    from forge.tasks.rollout import rollout
+
+    torch.manual_seed(seed)
+    # the start as fine-tuning sees it; then policy evaluation of exactly that start
+    evaluation = config.__class__.from_dict(dict(config.to_dict(), train_actor=False, refit_every=10**9))
+    tuner = SFFineTuner(prior, task, reward, evaluation, seed=seed)
+    out: dict[str, Any] = {"skill_r2": tuner.fit.r2, "settings": config.to_dict()}
+    start = rollout(task, tuner.policy(), episodes, seed=EVAL_SEED)
+    out["zero_shot"] = summary(describe(task, reward, start))
+    generator = torch.Generator().manual_seed(seed)
+    out["rotations"] = []
+    for degrees in rotations:
+        for k in range(directions):
+            z = rotated(tuner.fit.z_hat.cpu(), degrees, generator).to(tuner.device)
+            eps = rollout(task, skill_policy(tuner.actor, z, task, tuner.device), episodes, seed=EVAL_SEED)
+            out["rotations"].append({"degrees": degrees, "direction": k, **summary(describe(task, reward, eps))})
+    if refit_steps:
+        out["refit"] = refit_turn(prior, task, reward, config, refit_steps, episodes, seed)
+    tuner.train(evaluate_steps)
+    out["critic"] = {"evaluation_steps": evaluate_steps,
+                     **critic_against_returns(tuner, task, reward, start, config.gamma, tail=TRUNCATED_TAIL)}
+    out["pushes"] = []
+    for push in pushes:
+        eps = rollout(task, pushed_policy(tuner, push), episodes, seed=EVAL_SEED)
+        out["pushes"].append({"step": push, **summary(describe(task, reward, eps))})
+    return out
+
+
+def print_summary(result: dict[str, Any]) -> None:
+    zs = result["zero_shot"]
+    print(f"skill fit R^2 {result['skill_r2']:.2f}")
+    print(f"zero-shot: fitness {zs['fitness']:.2f} (per episode " +
+          " / ".join(f"{e['fitness']:.2f}" for e in zs["episodes"]) + f"), return {zs['return']:.1f}")
+    for r in result["rotations"]:
+        print(f"z* turned {r['degrees']:g} deg, direction {r['direction']}: fitness {r['fitness']:.2f}, return {r['return']:.1f}")
+    if "refit" in result:
+        r = result["refit"]
+        print(f"refits over {r['steps']} steps turned z* by {r['degrees']:.1f} deg: fitness {r['fitness']:.2f}, "
+              f"return {r['return']:.1f}")
+    c = result["critic"]
+    if c.get("steps_compared"):
+        print(f"critic after {c['evaluation_steps']} steps of policy evaluation: corr(Q, G) {c['correlation']:.2f} "
+              f"(Q mean {c['q_mean']:.1f}, G mean {c['return_mean']:.1f}, {c['steps_compared']} steps)")
+    for p in result["pushes"]:
+        effort = np.mean([e["mean_sq_action"] for e in p["episodes"]])
+        print(f"actions pushed {p['step']:g} along dQ/da: return {p['return']:.1f}, fitness {p['fitness']:.2f}, "
+              f"mean squared action {effort:.2f}")
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", required=True, help="task name (built in, or registered by --task-file)")
+    parser.add_argument("--task-file", dest="task_files", action="append", default=[])
+    parser.add_argument("--reward-file", default=None, help="reward program file (default: --reward, a starter)")
+    parser.add_argument("--reward", default=None, help="starter name of the task")
+    parser.add_argument("--prior", required=True)
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="fine-tuning setting (AdaptConfig, the cpu preset's otherwise)")
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--rotations", nargs="*", type=float, default=[2.0, 5.0], metavar="DEGREES")
+    parser.add_argument("--directions", type=int, default=4, help="random directions per rotation angle")
+    parser.add_argument("--refit-steps", type=int, default=2000, help="env steps of the refit measurement (0: none)")
+    parser.add_argument("--evaluate-steps", type=int, default=5000, help="env steps of policy evaluation")
+    parser.add_argument("--pushes", nargs="*", type=float, default=[0.05, 0.2, 0.5])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default="start_diagnosis.json")
+    args = parser.parse_args(argv)
+
+    from forge.adapt import AdaptConfig
+    from forge.adapt.reward_env import CandidateReward
+    from forge.errors import ForgeError
+    from forge.fields import parse_assignment
+    from forge.io import atomic_write_json
+    from forge.prior import SkillPrior
+    from forge.rewards import RewardProgram
+    from forge.tasks import get_task, load_task_file
+
+    torch.set_num_threads(1)
+    try:
+        for path in args.task_files:
+            load_task_file(path)
+        task = get_task(args.task)
+        if args.reward_file:
+            source = Path(args.reward_file).read_text()
+        elif args.reward:
+            source = (task.starter_dir / f"{args.reward}.py").read_text()
+        else:
+            raise SystemExit("name the reward: --reward-file FILE or --reward STARTER")
+        reward = CandidateReward(task, RewardProgram.from_source(source, task))
+        config = AdaptConfig.from_preset("cpu", **dict(parse_assignment(item) for item in args.overrides))
+        prior = SkillPrior.load(args.prior)
+    except (ForgeError, OSError) as exc:
+        raise SystemExit(str(exc)) from None
+    result = diagnose(task, reward, prior, config, args.episodes, args.rotations, args.directions,
+                      args.evaluate_steps, args.pushes, args.seed, args.refit_steps)
+    atomic_write_json(args.out, result)
+    print_summary(result)
+    return result
+
+
+if __name__ == "__main__":
+    main()
