@@ -7,6 +7,13 @@ Fitness is the distance the torso travelled along x over the whole evaluation ep
 numbers: torso height, its quaternion and eight joint angles, then 14 velocities with the torso's
 forward velocity at index 13, then 78 contact forces) and ``action`` (8 torques).
 examples/ant_reward.py is Gymnasium's own reward written as a reward program.
+
+Under that reward a freely fine-tuned actor stops walking (its effort cost pays more for pushing less;
+benchmarks/RESULTS.md). Keeping z* as first fitted and anchoring the actor to pi0 kept the
+zero-shot walk on two priors (and improved it on one):
+
+    forge --task-file examples/ant.py evolve --task ant-distance --prior priors/ant \
+        --set adapt.refit_every=1000000 --set adapt.actor_anchor=4 ...
 """
 
 from forge.tasks import gym_task
