@@ -28,6 +28,7 @@ The JSON goes to ``--out`` (written atomically); a short summary is printed. One
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 from pathlib import Path
 from typing import Any, Callable
@@ -75,17 +76,18 @@ def summary(rows: list[dict[str, float]]) -> dict[str, Any]:
 
 def pushed_policy(tuner, push: float) -> Callable[[np.ndarray], np.ndarray]:
     """The deterministic policy with every action moved ``push`` along the critic's normalised dQ/da."""
+    if not push:
+        return tuner.policy()
     z, z_hat, residual = tuner.fit.z, tuner.fit.z_hat, tuner.cfg.residual_critic
 
     def act(obs: np.ndarray) -> np.ndarray:
         o = torch.as_tensor(obs, dtype=torch.float32, device=tuner.device)[None]
         with torch.no_grad():
             a = tuner.actor(o, z_hat[None])
-        if push:
-            a = a.clone().requires_grad_(True)
-            q = tuner.sf.value(o, a, z_hat, z, residual=residual).min(0).values.sum()
-            (grad,) = torch.autograd.grad(q, a)
-            a = (a + push * grad / grad.norm().clamp_min(1e-8)).clamp(-1.0, 1.0)
+        a.requires_grad_(True)
+        q = tuner.sf.value(o, a, z_hat, z, residual=residual).min(0).values.sum()
+        (grad,) = torch.autograd.grad(q, a)
+        a = (a + push * grad / grad.norm().clamp_min(1e-8)).clamp(-1.0, 1.0)
         return tuner.scale.to_env(a.detach()[0].cpu().numpy())
 
     return act
@@ -122,7 +124,7 @@ def refit_turn(prior, task, reward, config, steps: int, episodes: int, seed: int
     from forge.adapt.finetune import SFFineTuner
     from forge.tasks.rollout import rollout
 
-    frozen = config.__class__.from_dict(dict(config.to_dict(), train_actor=False))
+    frozen = dataclasses.replace(config, train_actor=False)
     tuner = SFFineTuner(prior, task, reward, frozen, seed=seed)
     before = tuner.fit.z_hat.clone()
     tuner.train(steps)
@@ -141,7 +143,7 @@ def diagnose(task, reward, prior, config, episodes: int, rotations: list[float],
 
     torch.manual_seed(seed)
     # the start as fine-tuning sees it; then policy evaluation of exactly that start
-    evaluation = config.__class__.from_dict(dict(config.to_dict(), train_actor=False, refit_every=10**9))
+    evaluation = dataclasses.replace(config, train_actor=False, refit_every=10**9)
     tuner = SFFineTuner(prior, task, reward, evaluation, seed=seed)
     out: dict[str, Any] = {"skill_r2": tuner.fit.r2, "settings": config.to_dict()}
     start = rollout(task, tuner.policy(), episodes, seed=EVAL_SEED)
