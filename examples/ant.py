@@ -14,6 +14,11 @@ zero-shot walk on two priors (and improved it on one):
 
     forge --task-file examples/ant.py evolve --task ant-distance --prior priors/ant \
         --set adapt.refit_every=1000000 --set adapt.actor_anchor=4 ...
+
+or let the prior carry them, chosen by a calibration (docs/adapt.md, "A body's own fine-tuning settings"):
+
+    forge --task-file examples/ant.py calibrate priors/ant --task ant-distance --reward-file examples/ant_reward.py \
+        --budget 10000 --eval-episodes 10 --out calibrations/ant --write
 """
 
 from forge.tasks import gym_task

@@ -122,6 +122,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "forge.cli.designers",
     "forge.cli.prior",
     "forge.cli.adapt",
+    "forge.cli.calibrate",
     "forge.cli.evolution",
     "forge.cli.experiment",
     "forge.cli.studies",

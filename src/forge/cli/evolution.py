@@ -60,6 +60,11 @@ def register(app: typer.Typer) -> None:
                 seed=seed, executor=executor, ray_address=ray_address, gpus_per_candidate=gpus_per_candidate,
                 overrides=set_, config_file=config, task_files=_task_files(ctx),
             )
+            if cfg.adapt_from_prior:
+                adapt = cfg.adapt_config()
+                given = ", ".join(f"{k}={getattr(adapt, k)}" for k in cfg.adapt_from_prior)
+                console.print(f"fine-tuning settings from the prior's finetune_settings.json: {given} "
+                              "(--set adapt.KEY=... overrides them)")
             run_dir = out or Path("runs") / f"{cfg.task}-{cfg.evolution.method}-{time.strftime('%Y%m%d-%H%M%S')}"
             if RunStore(run_dir).exists():
                 raise ConfigError(f"{run_dir} already holds a run; continue it with `forge resume {run_dir}` or pick another --out")

@@ -78,9 +78,12 @@ def register(app: typer.Typer) -> None:
         """Episodes, successes and extremes (max door hinge, max torso height) of a prior's buffer."""
         from rich.table import Table
 
+        from forge.adapt.body_settings import read_body_settings, settings_line
         from forge.prior.coverage import health_line, prior_coverage
 
         report = guard(lambda: prior_coverage(prior))
+        body = guard(lambda: read_body_settings(prior))
+        report["finetune_settings"] = None if body is None else body.to_dict()
         if as_json:
             print(json.dumps(report, indent=2))
             return
@@ -94,3 +97,4 @@ def register(app: typer.Typer) -> None:
                                   for c in ("episodes", "transitions", "successes", *extra)])
         out.print(table)
         out.print(health_line(report.get("health")), highlight=False)
+        out.print(settings_line(body), highlight=False)

@@ -146,6 +146,10 @@ class RunConfig:
     """The ``AdaptConfig`` preset (cpu | paper) that ``adapt`` starts from."""
     adapt: AdaptConfig | None = None
     """The FORGE learner's settings; None: ``adapt_preset``'s (see :meth:`adapt_config`)."""
+    adapt_from_prior: tuple[str, ...] = ()
+    """The ``adapt`` fields whose values came from the prior's own fine-tuning settings
+    (``PRIOR/finetune_settings.json``, :mod:`forge.adapt.body_settings`), recorded so a stored run says
+    why it fine-tuned that way; filled by :func:`~forge.evolution.settings.build_run_config`."""
     trainer_options: Mapping[str, Any] = field(default_factory=dict)
     """Free-form settings of a custom ``trainer``. With such a trainer, :meth:`from_dict` puts here an
     ``adapt.KEY`` that ``AdaptConfig`` does not know, so ``--set adapt.KEY=...`` reaches it either way."""
@@ -262,7 +266,7 @@ class RunConfig:
             modules = exe_settings["py_modules"] or ()
             exe_settings["py_modules"] = tuple(str(m) for m in ([modules] if isinstance(modules, (str, Path)) else modules))
         exe = _build(ExecutorConfig, exe_settings, "executor")
-        for key in ("reward_files", "task_files"):
+        for key in ("reward_files", "task_files", "adapt_from_prior"):
             if key in d:
                 d[key] = tuple(str(x) for x in (d[key] or ()))
         if "task" not in d or not d["task"]:

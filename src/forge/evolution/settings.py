@@ -15,6 +15,7 @@ import yaml
 
 from forge.errors import ConfigError
 from forge.evolution.config import EvolutionConfig, ExecutorConfig, RunConfig, plain_data
+from forge.execution.jobs import DEFAULT_TRAINER
 from forge.fields import parse_assignment, scalar
 
 
@@ -131,6 +132,9 @@ def build_run_config(
     * a Ray address alone means the Ray executor;
     * paths (prior, reward files, task files) are made absolute, so a stored run resumes from any
       working directory;
+    * a prior that carries fine-tuning settings (``PRIOR/finetune_settings.json``, written by ``forge
+      calibrate``) gives them to every ``adapt`` key the settings above leave unset, when the run uses
+      the preset they were chosen for (``adapt_from_prior`` records which);
 
     and refuses options that contradict each other instead of silently dropping one: reward files
     with a designer other than ``scripted``, or a Ray address with ``executor=serial``.
@@ -161,6 +165,16 @@ def build_run_config(
     if exe.get("ray_address") and "kind" not in exe:
         set_key(tree, "executor.kind", "ray")
     _refuse_contradictions(tree)
+    from forge.adapt.body_settings import apply_body_settings
+
+    from forge.evolution.methods import DEFAULT_METHOD, get_method
+
+    method_name = str((tree.get("evolution") or {}).get("method", DEFAULT_METHOD))
+    fine_tunes = tree.get("trainer") in (None, DEFAULT_TRAINER) and get_method(method_name).uses_prior
+    # the prior's own fine-tuning settings, under everything the user set (a run that trains SAC has no use for them)
+    filled = apply_body_settings(tree) if fine_tunes else []
+    if filled:
+        tree["adapt_from_prior"] = filled
     return RunConfig.from_dict(tree)
 
 

@@ -1,0 +1,289 @@
+"""Choosing a body's fine-tuning settings: a few candidate settings x seeds, fine-tuned from the prior.
+
+Measured on the bodies of benchmarks/RESULTS.md, no one fine-tuning setting serves them all: the
+``cpu`` preset (the actor at every critic step) gets the cheetah out of pi0's standing pose, a slower
+actor (``lr=3e-4``, TD3's delay, batch 256) does best on Walker2d, and on Ant, whose pi0 already
+walks and whose reward pays for pushing less, only keeping z* and anchoring the actor to pi0 keeps
+the walk. So a body's settings are chosen once, like its prior: :func:`run_calibration` fine-tunes
+pi0/psi0 under one reward (the body's standard one) with each candidate for every seed, scores each
+cell with the task's deterministic evaluation, and :func:`choose` takes the best mean; ``forge
+calibrate --write`` stores the choice in the prior (:mod:`forge.adapt.body_settings`).
+
+A calibration is a study directory: ``spec.json`` (what it measures) and ``cells.jsonl`` (one line
+per finished cell, fsynced), so a killed calibration resumes cell by cell and a second one in the same
+folder with other settings is refused. Its env steps (candidates x seeds x budget) are a cost of the
+body, paid once, like pretraining's; they are recorded with the choice.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import statistics
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from forge.errors import ConfigError
+from forge.io import atomic_write_json, read_json
+
+SPEC_FILE = "spec.json"
+CELLS_FILE = "cells.jsonl"
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One setting to try: a name and overrides of the preset (none: the preset itself)."""
+
+    name: str
+    settings: tuple[tuple[str, Any], ...] = ()
+
+    def overrides(self) -> dict[str, Any]:
+        return dict(self.settings)
+
+    def describe(self) -> str:
+        return ", ".join(f"{k}={v}" for k, v in self.settings) or "the preset as it is"
+
+
+DEFAULT_CANDIDATES: tuple[Candidate, ...] = (
+    Candidate("preset"),
+    # what did best on Walker2d's priors (RESULTS, "The fine-tuning settings on the alive-bonus priors")
+    Candidate("slower-actor", (("lr", 3e-4), ("actor_delay", 2), ("batch_size", 256))),
+    # what kept Ant's zero-shot walk on two priors (RESULTS, "Ant-v5 again")
+    Candidate("keep-start", (("refit_every", 1_000_000), ("actor_anchor", 4.0))),
+)
+"""The settings that did best on some body of the measured suite; ``--candidate`` adds or replaces."""
+
+
+def parse_candidate(text: str) -> Candidate:
+    """``NAME`` (one of :data:`DEFAULT_CANDIDATES`) or ``NAME:key=value,key=value`` (overrides of the preset)."""
+    from forge.fields import parse_assignment
+
+    name, _, rest = text.partition(":")
+    name = name.strip()
+    if not name:
+        raise ConfigError(f"a candidate needs a name: NAME or NAME:key=value,..., got {text!r}")
+    if not rest.strip():
+        known = {c.name: c for c in DEFAULT_CANDIDATES}
+        if name not in known:
+            raise ConfigError(f"unknown candidate {name!r}: name one of {', '.join(known)} or give its settings "
+                              f"as {name}:key=value,key=value")
+        return known[name]
+    items = [parse_assignment(item) for item in rest.split(",") if item.strip()]
+    return Candidate(name, tuple(items))
+
+
+@dataclass(frozen=True)
+class CalibrationSpec:
+    """What one calibration measures; stored as ``spec.json`` so a resume measures the same."""
+
+    task: str
+    reward_sha256: str
+    candidates: tuple[Candidate, ...]
+    seeds: tuple[int, ...]
+    budget: int
+    preset: str = "cpu"
+    eval_episodes: int | None = None
+    task_options: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        from forge.adapt.body_settings import validate_settings
+
+        if not self.candidates:
+            raise ConfigError("a calibration needs at least one candidate setting")
+        names = [c.name for c in self.candidates]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"candidate names must differ, got {names}")
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise ConfigError(f"a calibration needs one or more different seeds, got {list(self.seeds)}")
+        if self.budget < 1:
+            raise ConfigError(f"the budget is env steps per cell and must be at least 1, got {self.budget}")
+        if self.eval_episodes is not None and self.eval_episodes < 1:
+            raise ConfigError(f"eval_episodes must be at least 1, got {self.eval_episodes}")
+        for c in self.candidates:
+            if "initial_policy" in c.overrides():
+                raise ConfigError(f"candidate {c.name!r}: a calibration fine-tunes pi0/psi0; leave initial_policy out")
+            validate_settings(self.preset, c.overrides(), f"candidate {c.name!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["candidates"] = [{"name": c.name, "settings": dict(c.settings)} for c in self.candidates]
+        d["seeds"], d["task_options"] = list(self.seeds), dict(self.task_options)
+        return json.loads(json.dumps(d))  # the stored form, so a resumed spec compares equal
+
+    @property
+    def env_steps(self) -> int:
+        """Env steps the whole calibration costs (evaluation episodes not counted, as everywhere)."""
+        return len(self.candidates) * len(self.seeds) * self.budget
+
+
+def reward_digest(source: str) -> str:
+    return hashlib.sha256(source.encode("utf-8")).hexdigest()
+
+
+@dataclass(frozen=True)
+class CandidateSummary:
+    """One candidate's cells: fitness per seed, its mean, spread and worst seed."""
+
+    candidate: Candidate
+    fitness: tuple[float, ...]
+    failed: int = 0
+
+    @property
+    def mean(self) -> float:
+        return statistics.fmean(self.fitness) if self.fitness else -math.inf
+
+    @property
+    def std(self) -> float:
+        return statistics.stdev(self.fitness) if len(self.fitness) > 1 else 0.0
+
+    @property
+    def worst(self) -> float:
+        return min(self.fitness) if self.fitness else -math.inf
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.candidate.name, "settings": dict(self.candidate.settings), "fitness": list(self.fitness),
+                "mean": self.mean if self.fitness else None, "std": self.std, "failed": self.failed}
+
+
+def summarise(spec: CalibrationSpec, rows: Sequence[Mapping[str, Any]]) -> list[CandidateSummary]:
+    """Per candidate, in the spec's order, the fitness of its finished cells (seed order)."""
+    out = []
+    for c in spec.candidates:
+        mine = sorted((r for r in rows if r["candidate"] == c.name), key=lambda r: r["seed"])
+        out.append(CandidateSummary(c, tuple(float(r["fitness"]) for r in mine if r.get("error") is None),
+                                    sum(r.get("error") is not None for r in mine)))
+    return out
+
+
+def choose(summaries: Sequence[CandidateSummary]) -> CandidateSummary:
+    """The candidate with the best mean fitness over its seeds; a candidate with a failed cell cannot be
+    chosen, and a tie goes to the earlier candidate (the preset comes first by default)."""
+    eligible = [s for s in summaries if s.fitness and not s.failed]
+    if not eligible:
+        raise ConfigError("no candidate finished all of its cells without failing; nothing to choose")
+    best = eligible[0]
+    for s in eligible[1:]:
+        if s.mean > best.mean:
+            best = s
+    return best
+
+
+@dataclass
+class Calibration:
+    """A finished (or partly finished) calibration and its choice."""
+
+    spec: CalibrationSpec
+    rows: list[dict[str, Any]]
+
+    @property
+    def summaries(self) -> list[CandidateSummary]:
+        return summarise(self.spec, self.rows)
+
+    @property
+    def complete(self) -> bool:
+        done = {(r["candidate"], r["seed"]) for r in self.rows}
+        return all((c.name, s) in done for c in self.spec.candidates for s in self.spec.seeds)
+
+    def chosen(self) -> CandidateSummary:
+        if not self.complete:
+            raise ConfigError("the calibration has unfinished cells; run it to the end before choosing")
+        return choose(self.summaries)
+
+    def record(self, command: str = "") -> dict[str, Any]:
+        """What the prior's settings file keeps about how its settings were chosen."""
+        best = self.chosen()
+        return {"task": self.spec.task, "reward_sha256": self.spec.reward_sha256, "budget": self.spec.budget,
+                "seeds": list(self.spec.seeds), "eval_episodes": self.spec.eval_episodes,
+                "env_steps": self.spec.env_steps, "chosen": best.candidate.name,
+                "candidates": [s.to_dict() for s in self.summaries], "command": command}
+
+
+def read_cells(path: Path) -> list[dict[str, Any]]:
+    """Every complete line of a cells file (a line cut short by a kill is dropped and its cell redone)."""
+    if not path.is_file():
+        return []
+    rows = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(row, dict) and {"candidate", "seed", "fitness"} <= set(row):
+            rows.append(row)
+    return rows
+
+
+def _append_line(path: Path, row: Mapping[str, Any]) -> None:
+    with open(path, "a", encoding="utf-8") as f:
+        f.write(json.dumps(row) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def open_study(out_dir: str | Path, spec: CalibrationSpec) -> list[dict[str, Any]]:
+    """Create the study folder, or check that the one there measures ``spec``; its finished cells."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stored = out_dir / SPEC_FILE
+    if stored.is_file():
+        before = read_json(stored)
+        if before != spec.to_dict():
+            changed = sorted(k for k in set(before) | set(spec.to_dict()) if before.get(k) != spec.to_dict().get(k))
+            raise ConfigError(f"{out_dir} holds a calibration of other settings (differs in {', '.join(changed)}); "
+                              "pass the same options to resume it, or another --out")
+    else:
+        atomic_write_json(stored, spec.to_dict())
+    wanted = {(c.name, s) for c in spec.candidates for s in spec.seeds}
+    return [r for r in read_cells(out_dir / CELLS_FILE) if (r["candidate"], r["seed"]) in wanted]
+
+
+def run_calibration(
+    prior_dir: str | Path,
+    spec: CalibrationSpec,
+    reward_source: str,
+    out_dir: str | Path,
+    *,
+    progress: Callable[[int], None] | None = None,
+    on_cell: Callable[[dict[str, Any]], None] | None = None,
+) -> Calibration:
+    """Fine-tune pi0/psi0 for every candidate x seed not yet finished in ``out_dir``, one cell at a time.
+
+    Each cell is :func:`forge.adapt.train_candidate` with the candidate's settings over ``spec.preset``:
+    the same training and the same deterministic evaluation (the task's episodes, the same evaluation
+    seeds for every cell) an evolution's child gets, so the choice ranks what a run would see."""
+    from forge.adapt.config import AdaptConfig
+    from forge.adapt.train import train_candidate
+    from forge.prior import SkillPrior
+    from forge.tasks import get_task
+
+    if reward_digest(reward_source) != spec.reward_sha256:
+        raise ConfigError("the reward source does not match the calibration's reward (its sha256 differs)")
+    rows = open_study(out_dir, spec)
+    done = {(r["candidate"], r["seed"]) for r in rows}
+    if progress is not None and done:
+        progress(len(done) * spec.budget)
+    task = get_task(spec.task, **dict(spec.task_options))
+    prior = None
+    for candidate in spec.candidates:
+        for seed in spec.seeds:
+            if (candidate.name, seed) in done:
+                continue
+            if prior is None:
+                prior = SkillPrior.load(prior_dir)
+            config = AdaptConfig.from_preset(spec.preset, **candidate.overrides(), initial_policy="prior",
+                                             eval_episodes=spec.eval_episodes)
+            result = train_candidate(task, reward_source, None, spec.budget, config, prior=prior, seed=seed,
+                                     progress=progress)
+            row = {"candidate": candidate.name, "seed": seed, "fitness": float(result.fitness),
+                   "episode_fitness": list(result.evaluation.get("episode_fitness", [])),
+                   "skill_r2": result.metrics.get("skill_fits", [{}])[0].get("r2") if result.ok else None,
+                   "wall_time_s": result.wall_time_s, "env_steps": result.env_steps,
+                   "error": None if result.ok else result.error}
+            _append_line(Path(out_dir) / CELLS_FILE, row)
+            rows.append(row)
+            if on_cell is not None:
+                on_cell(row)
+    return Calibration(spec, rows)

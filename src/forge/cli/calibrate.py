@@ -1,0 +1,105 @@
+"""``forge calibrate``: choose a body's fine-tuning settings and store them with its prior."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    from forge.cli.console import console, guard, out
+
+    @app.command("calibrate")
+    def calibrate_command(
+        prior: Path = typer.Argument(..., help="Prior directory written by forge pretrain."),
+        task: str = typer.Option(..., "--task", help="Task to fine-tune on (one of the prior's body)."),
+        reward_file: Path = typer.Option(..., "--reward-file", help="Reward program to fine-tune under (the body's standard reward)."),
+        out_dir: Path = typer.Option(..., "--out", help="Study folder: spec.json and cells.jsonl; the same command resumes it."),
+        candidate: Optional[List[str]] = typer.Option(
+            None, "--candidate",
+            help="NAME or NAME:key=value,key=value (adapt settings over the preset); repeatable. Default: preset, "
+                 "slower-actor, keep-start. The preset itself is always tried first."),
+        seed: Optional[List[int]] = typer.Option(None, "--seed", help="Fine-tuning seed; repeatable (default 0 1 2)."),
+        budget: int = typer.Option(5000, "--budget", help="Env steps per cell: the budget your runs give each child."),
+        eval_episodes: Optional[int] = typer.Option(None, "--eval-episodes", help="Evaluation episodes per cell (default: the task's)."),
+        preset: str = typer.Option("cpu", "--preset", help="The adapt preset the candidates override."),
+        task_option: Optional[List[str]] = typer.Option(None, "--task-option", help="key=value option of the task's factory; repeatable."),
+        write: bool = typer.Option(False, "--write", help="Store the chosen settings in PRIOR/finetune_settings.json."),
+        as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+    ) -> None:
+        """Fine-tune π0/ψ0 with a few candidate settings × seeds; pick the best mean fitness for this body."""
+
+        def run() -> None:
+            from rich.table import Table
+
+            from forge.adapt.body_settings import BodySettings, settings_path, write_body_settings
+            from forge.adapt.calibrate import DEFAULT_CANDIDATES, CalibrationSpec, parse_candidate, reward_digest
+            from forge.adapt.calibrate import run_calibration
+            from forge.errors import ConfigError
+            from forge.evolution.settings import parse_overrides
+            from forge.prior.artifact import MANIFEST
+            from forge.prior.progress import ProgressBar
+
+            if not (prior / MANIFEST).is_file():
+                raise ConfigError(f"{prior} holds no finished skill prior (no {MANIFEST}); make one with forge pretrain")
+            if not reward_file.is_file():
+                raise ConfigError(f"reward file {reward_file} does not exist")
+            candidates = [parse_candidate(c) for c in candidate] if candidate else list(DEFAULT_CANDIDATES)
+            if "preset" not in [c.name for c in candidates]:
+                candidates.insert(0, DEFAULT_CANDIDATES[0])
+            source = reward_file.read_text(encoding="utf-8")
+            spec = CalibrationSpec(task=task, reward_sha256=reward_digest(source), candidates=tuple(candidates),
+                                   seeds=tuple(seed) if seed else (0, 1, 2), budget=budget, preset=preset,
+                                   eval_episodes=eval_episodes, task_options=dict(parse_overrides(task_option or [])))
+            bar = ProgressBar(spec.env_steps, "calibrate", enabled=not as_json)
+            done = {"steps": 0}
+
+            def advance(n: int) -> None:
+                done["steps"] += n
+                bar.update(done["steps"], info=f"{len(spec.candidates)} settings x {len(spec.seeds)} seeds")
+
+            def finished(row: dict) -> None:
+                what = f"{row['fitness']:.3f}" if row["error"] is None else f"failed: {row['error'].splitlines()[0]}"
+                console.print(f"  {row['candidate']} seed {row['seed']}: {what}")
+
+            try:
+                result = run_calibration(prior, spec, source, out_dir, progress=advance, on_cell=finished)
+            except KeyboardInterrupt:
+                bar.close()
+                console.print(f"[yellow]stopped; finished cells are in {out_dir}; the same command resumes[/]")
+                raise typer.Exit(130) from None
+            bar.close()
+            best = result.chosen()
+            command = "forge " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+            if write:
+                chosen = BodySettings(preset=spec.preset, settings=best.candidate.overrides(),
+                                      calibration=result.record(command))
+                write_body_settings(prior, chosen)
+            if as_json:
+                print(json.dumps({"chosen": best.candidate.name, "env_steps": spec.env_steps,
+                                  "candidates": [s.to_dict() for s in result.summaries],
+                                  "written": str(settings_path(prior)) if write else None}, indent=2))
+                return
+            table = Table(title=f"fine-tuning settings for {task} ({spec.budget:,} env steps, fitness per seed)")
+            for col in ("candidate", "settings", "per seed", "mean ± std", "worst"):
+                table.add_column(col)
+            for s in result.summaries:
+                mark = " ✓" if s is best else ""
+                table.add_row(s.candidate.name + mark, s.candidate.describe(),
+                              " / ".join(f"{f:.2f}" for f in s.fitness) + (f" ({s.failed} failed)" if s.failed else ""),
+                              f"{s.mean:.3f} ± {s.std:.3f}", f"{s.worst:.3f}")
+            out.print(table)
+            out.print(f"chosen: [bold]{best.candidate.name}[/] ({best.candidate.describe()}); "
+                      f"the calibration cost {spec.env_steps:,} env steps")
+            if write:
+                out.print(f"wrote {settings_path(prior)}: runs with --prior {prior} now fine-tune with these settings "
+                          "(--set adapt.KEY=... still overrides them)")
+            else:
+                out.print("pass --write to store them with the prior")
+
+        guard(run)

@@ -1,0 +1,167 @@
+"""Choosing a body's fine-tuning settings (forge.adapt.calibrate) and the prior carrying them
+(forge.adapt.body_settings): the choice rule on hand-made numbers, a calibration's cells equal to what
+a run's child gets, a killed calibration resuming cell by cell, and runs picking the settings up."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from forge.adapt import AdaptConfig, train_candidate
+from forge.adapt.bench import untrained_prior
+from forge.adapt.body_settings import BodySettings, read_body_settings, settings_path, write_body_settings
+from forge.adapt.calibrate import (
+    CELLS_FILE, DEFAULT_CANDIDATES, Candidate, CalibrationSpec, CandidateSummary, choose, parse_candidate,
+    reward_digest, run_calibration,
+)
+from forge.cli import build_app
+from forge.errors import ConfigError
+from forge.evolution import build_run_config
+from forge.tasks import get_task
+
+REWARD = "def compute_reward(observation):\n    return float(observation[8]), {'v': float(observation[8])}\n"
+FAST = (("batch_size", 32), ("relabel_size", 500))
+
+
+@pytest.fixture(scope="module")
+def prior_dir(tmp_path_factory):
+    """A small untrained cheetah prior saved the way forge pretrain leaves one."""
+    prior = untrained_prior(get_task("cheetah-run"), hidden=32, feature_dim=8, rows=1000)
+    return prior.save(tmp_path_factory.mktemp("prior") / "cheetah")
+
+
+def _spec(**changes) -> CalibrationSpec:
+    settings = dict(task="cheetah-run", reward_sha256=reward_digest(REWARD),
+                    candidates=(Candidate("preset", FAST), Candidate("slow", FAST + (("lr", 1e-5),))),
+                    seeds=(0, 1), budget=150, eval_episodes=1)
+    settings.update(changes)
+    return CalibrationSpec(**settings)
+
+
+def test_candidates_parse_by_name_or_by_settings():
+    assert parse_candidate("keep-start") == DEFAULT_CANDIDATES[2]
+    assert parse_candidate("mine:lr=1e-4,actor_delay=2") == Candidate("mine", (("lr", 1e-4), ("actor_delay", 2)))
+    with pytest.raises(ConfigError, match="unknown candidate 'fast'"):
+        parse_candidate("fast")
+    with pytest.raises(ConfigError, match="candidate 'bad'.*adapt.lr must be positive"):
+        _spec(candidates=(Candidate("bad", (("lr", -1.0),)),))
+    with pytest.raises(ConfigError, match="candidate names must differ"):
+        _spec(candidates=(Candidate("a"), Candidate("a", (("lr", 1e-4),))))
+    with pytest.raises(ConfigError, match="leave initial_policy out"):
+        _spec(candidates=(Candidate("f", (("initial_policy", "fresh"),)),))
+    assert _spec().env_steps == 2 * 2 * 150
+
+
+def test_the_best_mean_is_chosen_a_tie_goes_to_the_earlier_and_a_failure_cannot_win():
+    a, b, c = Candidate("preset"), Candidate("b", (("lr", 1e-4),)), Candidate("c", (("lr", 1e-5),))
+    summaries = [CandidateSummary(a, (1.0, 2.0, 3.0)), CandidateSummary(b, (0.5, 2.5, 3.0)),
+                 CandidateSummary(c, (9.0, 9.0), failed=1)]
+    assert choose(summaries).candidate == a  # 2.0 each: the earlier one
+    summaries[1] = CandidateSummary(b, (0.5, 2.5, 3.1))
+    assert choose(summaries).candidate == b and choose(summaries).worst == 0.5
+    with pytest.raises(ConfigError, match="no candidate finished"):
+        choose([CandidateSummary(c, (), failed=2)])
+
+
+def test_a_calibration_scores_what_a_run_would_and_resumes_cell_by_cell(prior_dir, tmp_path):
+    torch.set_num_threads(1)
+    spec, out = _spec(), tmp_path / "calibration"
+    trained = []
+    result = run_calibration(prior_dir, spec, REWARD, out, on_cell=trained.append)
+    assert [(r["candidate"], r["seed"]) for r in trained] == [("preset", 0), ("preset", 1), ("slow", 0), ("slow", 1)]
+    assert result.complete and all(r["error"] is None for r in result.rows)
+    # a cell is exactly an evolution child's training and evaluation with those settings
+    from forge.prior import SkillPrior
+
+    config = AdaptConfig.from_preset("cpu", **dict(FAST), lr=1e-5, eval_episodes=1)
+    direct = train_candidate(get_task("cheetah-run"), REWARD, None, 150, config, prior=SkillPrior.load(prior_dir), seed=1)
+    assert result.rows[3]["fitness"] == direct.fitness
+    # killed during its last cell: the torn line is dropped and only that cell trains again, to the same number
+    lines = (out / CELLS_FILE).read_text().splitlines()
+    (out / CELLS_FILE).write_text("\n".join(lines[:3]) + "\n" + lines[3][: len(lines[3]) // 2])
+    again = []
+    resumed = run_calibration(prior_dir, spec, REWARD, out, on_cell=again.append)
+    assert [(r["candidate"], r["seed"]) for r in again] == [("slow", 1)]
+    assert [s.fitness for s in resumed.summaries] == [s.fitness for s in result.summaries]
+    assert resumed.chosen().candidate.name == choose(result.summaries).candidate.name
+    record = resumed.record("forge calibrate ...")
+    assert record["env_steps"] == 600 and record["chosen"] == resumed.chosen().candidate.name
+    # the same folder with other settings is refused, not mixed
+    with pytest.raises(ConfigError, match="holds a calibration of other settings.*budget"):
+        run_calibration(prior_dir, _spec(budget=300), REWARD, out)
+    with pytest.raises(ConfigError, match="reward source does not match"):
+        run_calibration(prior_dir, spec, REWARD + "\n", out)
+
+
+def test_a_prior_carries_settings_that_runs_start_from_and_users_override(prior_dir, tmp_path):
+    body = BodySettings("cpu", {"actor_anchor": 4.0, "refit_every": 1_000_000}, {"task": "cheetah-run"})
+    prior = tmp_path / "prior"
+    import shutil
+
+    shutil.copytree(prior_dir, prior)
+    assert build_run_config(task="cheetah-run", prior=prior).adapt_from_prior == ()
+    write_body_settings(prior, body)
+    assert read_body_settings(prior) == body
+    cfg = build_run_config(task="cheetah-run", prior=prior, overrides=["adapt.refit_every=500"])
+    assert cfg.adapt_config().actor_anchor == 4.0 and cfg.adapt_config().refit_every == 500
+    assert cfg.adapt_from_prior == ("actor_anchor",)
+    # stored and read back (what a resume does) the run keeps its values and says where they came from
+    from forge.evolution.config import RunConfig
+
+    stored = RunConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))
+    assert stored.adapt_config() == cfg.adapt_config() and stored.adapt_from_prior == ("actor_anchor",)
+    # settings chosen for another preset, or a run that trains SAC, leave them alone
+    assert build_run_config(task="cheetah-run", prior=prior, method="revolve-auto").adapt_from_prior == ()
+    assert build_run_config(task="cheetah-run", prior=prior, overrides=["adapt_preset=paper"]).adapt_from_prior == ()
+    # a hand edit gone wrong stops the run with the file's name
+    settings_path(prior).write_text('{"preset": "cpu", "settings": {"actor_anchr": 4}}')
+    with pytest.raises(ConfigError, match=r"finetune_settings.json: unknown adapt setting\(s\) \['actor_anchr'\]"):
+        build_run_config(task="cheetah-run", prior=prior)
+    settings_path(prior).write_text("{not json")
+    with pytest.raises(ConfigError, match="not readable JSON"):
+        read_body_settings(prior)
+    with pytest.raises(ConfigError, match="holds no finished skill prior"):
+        write_body_settings(tmp_path / "nothing", body)
+
+
+def test_forge_calibrate_writes_the_choice_that_coverage_then_shows(prior_dir, tmp_path):
+    import shutil
+
+    prior, reward = tmp_path / "prior", tmp_path / "reward.py"
+    shutil.copytree(prior_dir, prior)
+    reward.write_text(REWARD)
+    args = ["calibrate", str(prior), "--task", "cheetah-run", "--reward-file", str(reward), "--out", str(tmp_path / "cal"),
+            "--candidate", "quick:batch_size=32,relabel_size=500", "--seed", "0", "--budget", "120",
+            "--eval-episodes", "1", "--write", "--json"]
+    run = CliRunner().invoke(build_app(), args)
+    assert run.exit_code == 0, run.output
+    payload = json.loads(run.stdout)
+    assert [c["name"] for c in payload["candidates"]] == ["preset", "quick"]  # the preset is always tried
+    assert payload["env_steps"] == 240 and payload["written"] == str(settings_path(prior))
+    chosen = read_body_settings(prior)
+    assert chosen.calibration["chosen"] == payload["chosen"] and chosen.calibration["task"] == "cheetah-run"
+    assert chosen.settings == ({} if payload["chosen"] == "preset" else {"batch_size": 32, "relabel_size": 500})
+    cover = CliRunner().invoke(build_app(), ["coverage", str(prior)])
+    assert cover.exit_code == 0, cover.output
+    assert "chosen by forge calibrate on cheetah-run from 2 candidates" in " ".join(cover.stdout.split())
+    missing = CliRunner().invoke(build_app(), ["calibrate", str(tmp_path), "--task", "cheetah-run", "--reward-file",
+                                               str(reward), "--out", str(tmp_path / "x")])
+    assert missing.exit_code == 2 and "holds no finished skill prior" in " ".join(missing.output.split())
+
+
+def test_forge_evolve_says_which_settings_came_from_the_prior(prior_dir, tmp_path):
+    import shutil
+
+    prior = tmp_path / "prior"
+    shutil.copytree(prior_dir, prior)
+    write_body_settings(prior, BodySettings("cpu", {"actor_anchor": 4.0}))
+    taken = tmp_path / "run"
+    taken.mkdir()
+    (taken / "state.json").write_text("{}")  # the run directory is taken: evolve stops right after configuring
+    run = CliRunner().invoke(build_app(), ["evolve", "--task", "cheetah-run", "--prior", str(prior), "--out", str(taken)])
+    said = " ".join(run.output.split())
+    assert run.exit_code == 2 and "already holds a run" in said
+    assert "fine-tuning settings from the prior's finetune_settings.json: actor_anchor=4.0" in said
