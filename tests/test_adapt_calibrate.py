@@ -94,6 +94,14 @@ def test_a_calibration_scores_what_a_run_would_and_resumes_cell_by_cell(prior_di
         run_calibration(prior_dir, _spec(budget=300), REWARD, out)
     with pytest.raises(ConfigError, match="reward source does not match"):
         run_calibration(prior_dir, spec, REWARD + "\n", out)
+    broken = "def compute_reward(observation):\n    return undefined_name, {}\n"
+    with pytest.raises(ConfigError, match="reward is rejected for cheetah-run"):
+        run_calibration(prior_dir, _spec(reward_sha256=reward_digest(broken)), broken, tmp_path / "broken")
+    assert not (tmp_path / "broken").exists()  # nothing was started
+    from forge.errors import ForgeError
+
+    with pytest.raises(ForgeError, match="needs a 'humanoid' prior"):
+        run_calibration(prior_dir, _spec(task="humanoid-locomotion"), REWARD, tmp_path / "other-body")
 
 
 def test_a_prior_carries_settings_that_runs_start_from_and_users_override(prior_dir, tmp_path):

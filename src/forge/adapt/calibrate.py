@@ -256,23 +256,26 @@ def run_calibration(
     seeds for every cell) an evolution's child gets, so the choice ranks what a run would see."""
     from forge.adapt.config import AdaptConfig
     from forge.adapt.train import train_candidate
-    from forge.prior import SkillPrior
+    from forge.prior.artifact import open_prior
+    from forge.rewards import RewardError, RewardProgram
     from forge.tasks import get_task
 
     if reward_digest(reward_source) != spec.reward_sha256:
         raise ConfigError("the reward source does not match the calibration's reward (its sha256 differs)")
+    task = get_task(spec.task, **dict(spec.task_options))
+    try:  # fail before anything trains, not once per cell
+        RewardProgram.from_source(reward_source, task)
+    except RewardError as exc:
+        raise ConfigError(f"the calibration's reward is rejected for {task.name}: {exc}") from None
+    prior = open_prior(prior_dir, task.embodiment)
     rows = open_study(out_dir, spec)
     done = {(r["candidate"], r["seed"]) for r in rows}
     if progress is not None and done:
         progress(len(done) * spec.budget)
-    task = get_task(spec.task, **dict(spec.task_options))
-    prior = None
     for candidate in spec.candidates:
         for seed in spec.seeds:
             if (candidate.name, seed) in done:
                 continue
-            if prior is None:
-                prior = SkillPrior.load(prior_dir)
             config = AdaptConfig.from_preset(spec.preset, **candidate.overrides(), initial_policy="prior",
                                              eval_episodes=spec.eval_episodes)
             result = train_candidate(task, reward_source, None, spec.budget, config, prior=prior, seed=seed,
