@@ -4,7 +4,7 @@ One fine-tuning setting does not serve every body (benchmarks/RESULTS.md, "One p
 cheetah pi0 stands still and must be left, on Ant pi0 already walks and the body's reward pulls the
 actor away from walking unless z* is kept and the actor anchored to pi0. So a prior may carry the
 settings chosen for its body, in ``PRIOR/finetune_settings.json``, written by ``forge calibrate``
-(:mod:`forge.adapt.calibrate`) or by hand::
+(:mod:`forge.studies.calibration`) or by hand::
 
     {"preset": "cpu", "settings": {"refit_every": 1000000, "actor_anchor": 4.0}, "calibration": {...}}
 

@@ -16,6 +16,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("calibrate")
     def calibrate_command(
+        ctx: typer.Context,
         prior: Path = typer.Argument(..., help="Prior directory written by forge pretrain."),
         task: str = typer.Option(..., "--task", help="Task to fine-tune on (one of the prior's body)."),
         reward_file: Path = typer.Option(..., "--reward-file", help="Reward program to fine-tune under (the body's standard reward)."),
@@ -29,6 +30,10 @@ def register(app: typer.Typer) -> None:
         eval_episodes: Optional[int] = typer.Option(None, "--eval-episodes", help="Evaluation episodes per cell (default: the task's)."),
         preset: str = typer.Option("cpu", "--preset", help="The adapt preset the candidates override."),
         task_option: Optional[List[str]] = typer.Option(None, "--task-option", help="key=value option of the task's factory; repeatable."),
+        executor: str = typer.Option("serial", "--executor", help="serial (one cell at a time) or ray (cells in parallel)."),
+        ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster address (with --executor ray)."),
+        cpus_per_candidate: Optional[float] = typer.Option(None, "--cpus-per-candidate", help="Cores each cell holds (1)."),
+        gpus_per_candidate: float = typer.Option(0.0, "--gpus-per-candidate", help="GPUs each Ray cell holds (e.g. 0.5)."),
         write: bool = typer.Option(False, "--write", help="Store the chosen settings in PRIOR/finetune_settings.json."),
         as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     ) -> None:
@@ -38,8 +43,10 @@ def register(app: typer.Typer) -> None:
             from rich.table import Table
 
             from forge.adapt.body_settings import BodySettings, settings_path, write_body_settings
-            from forge.adapt.calibrate import DEFAULT_CANDIDATES, CalibrationSpec, parse_candidate, reward_digest
-            from forge.adapt.calibrate import run_calibration
+            from forge.cli.evolution import _task_files
+            from forge.evolution.config import ExecutorConfig
+            from forge.studies.calibration import DEFAULT_CANDIDATES, CalibrationSpec, parse_candidate, reward_digest
+            from forge.studies.calibration import run_calibration
             from forge.errors import ConfigError
             from forge.evolution.settings import parse_overrides
             from forge.prior.artifact import MANIFEST
@@ -57,18 +64,25 @@ def register(app: typer.Typer) -> None:
                                    seeds=tuple(seed) if seed else (0, 1, 2), budget=budget, preset=preset,
                                    eval_episodes=eval_episodes, task_options=dict(parse_overrides(task_option or [])))
             bar = ProgressBar(spec.env_steps, "calibrate", enabled=not as_json)
-            done = {"steps": 0}
+            finished_steps, running = [0], {}
 
-            def advance(n: int) -> None:
-                done["steps"] += n
-                bar.update(done["steps"], info=f"{len(spec.candidates)} settings x {len(spec.seeds)} seeds")
+            def advance(kind: str, ident: str, steps: int) -> None:  # executor events: steps of one cell so far
+                running[ident] = steps
+                bar.update(finished_steps[0] + sum(running.values()),
+                           info=f"{len(spec.candidates)} settings x {len(spec.seeds)} seeds")
 
             def finished(row: dict) -> None:
+                finished_steps[0] += spec.budget
+                running.pop(f"{row['candidate']}.seed{row['seed']}", None)
                 what = f"{row['fitness']:.3f}" if row["error"] is None else f"failed: {row['error'].splitlines()[0]}"
                 console.print(f"  {row['candidate']} seed {row['seed']}: {what}")
 
             try:
-                result = run_calibration(prior, spec, source, out_dir, progress=advance, on_cell=finished)
+                executor_config = ExecutorConfig(kind=executor, ray_address=ray_address,
+                                                 gpus_per_candidate=gpus_per_candidate,
+                                                 **({"cpus_per_candidate": cpus_per_candidate} if cpus_per_candidate else {}))
+                result = run_calibration(prior, spec, source, out_dir, executor_config=executor_config,
+                                         task_files=_task_files(ctx), on_cell=finished, on_event=advance)
             except KeyboardInterrupt:
                 bar.close()
                 console.print(f"[yellow]stopped; finished cells are in {out_dir}; the same command resumes[/]")

@@ -14,7 +14,7 @@ from typing import Any, Mapping
 
 from forge.designers.base import RewardDesigner
 from forge.errors import ConfigError
-from forge.evolution.config import RunConfig
+from forge.evolution.config import ExecutorConfig, RunConfig
 from forge.evolution.planning import island_capacity, n_islands
 from forge.evolution.store import RunStore
 from forge.execution.base import Executor
@@ -41,13 +41,18 @@ def build_executor(config: RunConfig, trainer: Any = None, *, budget: int | None
                    uses_prior: bool | None = None) -> Executor:
     """The run's executor; ``budget`` (the longest job, for the timeout) and ``uses_prior`` default to the
     run's own, and are set by studies that train other budgets or learners over a run."""
-    from forge.execution import make_executor
-
-    exe = config.executor
     uses_prior = config.method.uses_prior if uses_prior is None else uses_prior
+    return executor_from(config.executor, trainer=trainer or config.trainer,
+                         prior_dir=config.prior if uses_prior else None, budget=budget or config.evolution.budget)
+
+
+def executor_from(exe: ExecutorConfig, *, trainer: Any = None, prior_dir: str | None, budget: int) -> Executor:
+    """An executor with ``exe``'s settings for jobs of at most ``budget`` env steps (their time limit)."""
+    from forge.execution import DEFAULT_TRAINER, make_executor
+
     return make_executor(
-        exe.kind, trainer=trainer or config.trainer, prior_dir=config.prior if uses_prior else None,
-        timeout_s=exe.timeout_for(budget or config.evolution.budget), torch_threads=exe.torch_threads, device=exe.device,
+        exe.kind, trainer=trainer or DEFAULT_TRAINER, prior_dir=prior_dir,
+        timeout_s=exe.timeout_for(budget), torch_threads=exe.torch_threads, device=exe.device,
         ray_address=exe.ray_address, cpus_per_candidate=exe.cpus_per_candidate,
         gpus_per_candidate=exe.gpus_per_candidate, fresh_process=exe.fresh_process,
         infra_retries=exe.infra_retries, py_modules=exe.py_modules,

@@ -1,4 +1,4 @@
-"""Choosing a body's fine-tuning settings (forge.adapt.calibrate) and the prior carrying them
+"""Choosing a body's fine-tuning settings (forge.studies.calibration) and the prior carrying them
 (forge.adapt.body_settings): the choice rule on hand-made numbers, a calibration's cells equal to what
 a run's child gets, a killed calibration resuming cell by cell, and runs picking the settings up."""
 
@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from forge.adapt import AdaptConfig, train_candidate
 from forge.adapt.bench import untrained_prior
 from forge.adapt.body_settings import BodySettings, read_body_settings, settings_path, write_body_settings
-from forge.adapt.calibrate import (
+from forge.studies.calibration import (
     CELLS_FILE, DEFAULT_CANDIDATES, Candidate, CalibrationSpec, CandidateSummary, choose, parse_candidate,
     reward_digest, run_calibration,
 )
@@ -70,7 +70,7 @@ def test_a_calibration_scores_what_a_run_would_and_resumes_cell_by_cell(prior_di
     torch.set_num_threads(1)
     spec, out = _spec(), tmp_path / "calibration"
     trained = []
-    result = run_calibration(prior_dir, spec, REWARD, out, on_cell=trained.append)
+    result = run_calibration(prior_dir, spec, REWARD, out, on_cell=trained.append)  # the serial executor
     assert [(r["candidate"], r["seed"]) for r in trained] == [("preset", 0), ("preset", 1), ("slow", 0), ("slow", 1)]
     assert result.complete and all(r["error"] is None for r in result.rows)
     # a cell is exactly an evolution child's training and evaluation with those settings
@@ -173,3 +173,19 @@ def test_forge_evolve_says_which_settings_came_from_the_prior(prior_dir, tmp_pat
     said = " ".join(run.output.split())
     assert run.exit_code == 2 and "already holds a run" in said
     assert "fine-tuning settings from the prior's finetune_settings.json: actor_anchor=4.0" in said
+
+
+@pytest.mark.slow
+def test_a_calibration_on_ray_runs_its_cells_in_parallel_to_the_serial_numbers(prior_dir, tmp_path):
+    ray = pytest.importorskip("ray")
+    from forge.evolution.config import ExecutorConfig
+
+    spec = _spec(seeds=(0,), budget=120)
+    serial = run_calibration(prior_dir, spec, REWARD, tmp_path / "serial")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        on_ray = run_calibration(prior_dir, spec, REWARD, tmp_path / "ray", executor_config=ExecutorConfig(kind="ray"))
+    finally:
+        ray.shutdown()
+    by_cell = lambda rows: {(r["candidate"], r["seed"]): r["fitness"] for r in rows}  # noqa: E731
+    assert by_cell(on_ray.rows) == by_cell(serial.rows) and len(on_ray.rows) == 2

@@ -5,9 +5,10 @@ Measured on the bodies of benchmarks/RESULTS.md, no one fine-tuning setting serv
 actor (``lr=3e-4``, TD3's delay, batch 256) does best on Walker2d, and on Ant, whose pi0 already
 walks and whose reward pays for pushing less, only keeping z* and anchoring the actor to pi0 keeps
 the walk. So a body's settings are chosen once, like its prior: :func:`run_calibration` fine-tunes
-pi0/psi0 under one reward (the body's standard one) with each candidate for every seed, scores each
-cell with the task's deterministic evaluation, and :func:`choose` takes the best mean; ``forge
-calibrate --write`` stores the choice in the prior (:mod:`forge.adapt.body_settings`).
+pi0/psi0 under one reward (the body's standard one) with each candidate for every seed, each cell a
+job on an executor (serial, or Ray across a cluster) exactly like an evolution's child, scored with
+the task's deterministic evaluation; :func:`choose` takes the best mean, and ``forge calibrate
+--write`` stores the choice in the prior (:mod:`forge.adapt.body_settings`).
 
 A calibration is a study directory: ``spec.json`` (what it measures) and ``cells.jsonl`` (one line
 per finished cell, fsynced), so a killed calibration resumes cell by cell and a second one in the same
@@ -246,16 +247,25 @@ def run_calibration(
     reward_source: str,
     out_dir: str | Path,
     *,
-    progress: Callable[[int], None] | None = None,
+    executor: Any = None,
+    executor_config: Any = None,
+    task_files: Sequence[str | Path] = (),
     on_cell: Callable[[dict[str, Any]], None] | None = None,
+    on_event: Callable[[str, str, int], None] | None = None,
 ) -> Calibration:
-    """Fine-tune pi0/psi0 for every candidate x seed not yet finished in ``out_dir``, one cell at a time.
+    """Fine-tune pi0/psi0 for every candidate x seed not yet finished in ``out_dir``.
 
-    Each cell is :func:`forge.adapt.train_candidate` with the candidate's settings over ``spec.preset``:
-    the same training and the same deterministic evaluation (the task's episodes, the same evaluation
-    seeds for every cell) an evolution's child gets, so the choice ranks what a run would see."""
+    Each cell is a :class:`~forge.execution.CandidateJob` of the FORGE learner with the candidate's
+    settings over ``spec.preset``: the training and deterministic evaluation (the task's episodes, the
+    same evaluation seeds for every cell) that an evolution's child gets, so the choice ranks what a
+    run would see. The cells go to ``executor`` (default: one built from ``executor_config``, an
+    :class:`~forge.evolution.config.ExecutorConfig`; serial when None), which may run them in parallel;
+    each finished one is appended to ``cells.jsonl`` by this driver alone."""
+    from forge.adapt.candidate import SF_LEARNER
     from forge.adapt.config import AdaptConfig
-    from forge.adapt.train import train_candidate
+    from forge.evolution.assembly import executor_from
+    from forge.evolution.config import ExecutorConfig
+    from forge.execution.jobs import CandidateJob, task_file_payload
     from forge.prior.artifact import open_prior
     from forge.rewards import RewardError, RewardProgram
     from forge.tasks import get_task
@@ -267,26 +277,42 @@ def run_calibration(
         RewardProgram.from_source(reward_source, task)
     except RewardError as exc:
         raise ConfigError(f"the calibration's reward is rejected for {task.name}: {exc}") from None
-    prior = open_prior(prior_dir, task.embodiment)
+    open_prior(prior_dir, task.embodiment)  # the right body, and readable, before any worker loads it
     rows = open_study(out_dir, spec)
     done = {(r["candidate"], r["seed"]) for r in rows}
-    if progress is not None and done:
-        progress(len(done) * spec.budget)
+    files = task_file_payload(task_files)
+    jobs, cells = [], {}
     for candidate in spec.candidates:
         for seed in spec.seeds:
             if (candidate.name, seed) in done:
                 continue
             config = AdaptConfig.from_preset(spec.preset, **candidate.overrides(), initial_policy="prior",
                                              eval_episodes=spec.eval_episodes)
-            result = train_candidate(task, reward_source, None, spec.budget, config, prior=prior, seed=seed,
-                                     progress=progress)
-            row = {"candidate": candidate.name, "seed": seed, "fitness": float(result.fitness),
-                   "episode_fitness": list(result.evaluation.get("episode_fitness", [])),
-                   "skill_r2": result.metrics.get("skill_fits", [{}])[0].get("r2") if result.ok else None,
-                   "wall_time_s": result.wall_time_s, "env_steps": result.env_steps,
-                   "error": None if result.ok else result.error}
-            _append_line(Path(out_dir) / CELLS_FILE, row)
-            rows.append(row)
-            if on_cell is not None:
-                on_cell(row)
+            job = CandidateJob(id=f"{candidate.name}.seed{seed}", task=spec.task, reward_source=reward_source,
+                               budget=spec.budget, learner=SF_LEARNER, seed=seed, adapt_config=config,
+                               task_options=dict(spec.task_options), task_files=files, adapt_preset=spec.preset)
+            jobs.append(job)
+            cells[job.id] = (candidate.name, seed)
+
+    def record(job: Any, result: Any) -> None:
+        name, seed = cells[job.id]
+        row = {"candidate": name, "seed": seed, "fitness": float(result.fitness),
+               "episode_fitness": list(result.evaluation.get("episode_fitness", [])),
+               "skill_r2": (result.metrics.get("skill_fits") or [{}])[0].get("r2") if result.ok else None,
+               "wall_time_s": result.wall_time_s, "env_steps": result.env_steps,
+               "error": None if result.ok else result.error}
+        _append_line(Path(out_dir) / CELLS_FILE, row)
+        rows.append(row)
+        if on_cell is not None:
+            on_cell(row)
+
+    if jobs:
+        owns = executor is None
+        if owns:
+            executor = executor_from(executor_config or ExecutorConfig(), prior_dir=str(prior_dir), budget=spec.budget)
+        try:
+            executor.run(jobs, record, on_event)
+        finally:
+            if owns:
+                executor.close()
     return Calibration(spec, rows)
