@@ -71,21 +71,33 @@ def test_a_calibration_scores_what_a_run_would_and_resumes_cell_by_cell(prior_di
     spec, out = _spec(), tmp_path / "calibration"
     trained = []
     result = run_calibration(prior_dir, spec, REWARD, out, on_cell=trained.append)  # the serial executor
-    assert [(r["candidate"], r["seed"]) for r in trained] == [("preset", 0), ("preset", 1), ("slow", 0), ("slow", 1)]
+    assert [(r["candidate"], r["seed"]) for r in trained] == [("zero-shot", 0), ("zero-shot", 1), ("preset", 0),
+                                                              ("preset", 1), ("slow", 0), ("slow", 1)]
+    # the start's own row: pi(., z*) of the preset's skill fit, evaluated before a single env step of training
+    from forge.adapt.finetune import SFFineTuner
+    from forge.adapt.reward_env import CandidateReward
+    from forge.prior import SkillPrior
+    from forge.rewards import RewardProgram
+    from forge.tasks import evaluate
+
+    task = get_task("cheetah-run")
+    tuner = SFFineTuner(SkillPrior.load(prior_dir), task, CandidateReward(task, RewardProgram.from_source(REWARD, task)),
+                        AdaptConfig.from_preset("cpu"), seed=1)
+    assert trained[1]["fitness"] == evaluate(task, tuner.policy(), 1, seed=10_000).fitness
+    assert result.zero_shot.fitness == (trained[0]["fitness"], trained[1]["fitness"]) and trained[0]["env_steps"] == 0
     assert result.complete and all(r["error"] is None for r in result.rows)
     # a cell is exactly an evolution child's training and evaluation with those settings
-    from forge.prior import SkillPrior
-
     config = AdaptConfig.from_preset("cpu", **dict(FAST), lr=1e-5, eval_episodes=1)
     direct = train_candidate(get_task("cheetah-run"), REWARD, None, 150, config, prior=SkillPrior.load(prior_dir), seed=1)
-    assert result.rows[3]["fitness"] == direct.fitness
+    assert result.rows[5]["fitness"] == direct.fitness
     # killed during its last cell: the torn line is dropped and only that cell trains again, to the same number
     lines = (out / CELLS_FILE).read_text().splitlines()
-    (out / CELLS_FILE).write_text("\n".join(lines[:3]) + "\n" + lines[3][: len(lines[3]) // 2])
+    (out / CELLS_FILE).write_text("\n".join(lines[:5]) + "\n" + lines[5][: len(lines[5]) // 2])
     again = []
     resumed = run_calibration(prior_dir, spec, REWARD, out, on_cell=again.append)
     assert [(r["candidate"], r["seed"]) for r in again] == [("slow", 1)]
     assert [s.fitness for s in resumed.summaries] == [s.fitness for s in result.summaries]
+    assert resumed.zero_shot == result.zero_shot
     assert resumed.chosen().candidate.name == choose(result.summaries).candidate.name
     record = resumed.record("forge calibrate ...")
     assert record["env_steps"] == 600 and record["chosen"] == resumed.chosen().candidate.name
@@ -148,6 +160,7 @@ def test_forge_calibrate_writes_the_choice_that_coverage_then_shows(prior_dir, t
     assert run.exit_code == 0, run.output
     payload = json.loads(run.stdout)
     assert [c["name"] for c in payload["candidates"]] == ["preset", "quick"]  # the preset is always tried
+    assert len(payload["zero_shot"]["fitness"]) == 1
     assert payload["env_steps"] == 240 and payload["written"] == str(settings_path(prior))
     chosen = read_body_settings(prior)
     assert chosen.calibration["chosen"] == payload["chosen"] and chosen.calibration["task"] == "cheetah-run"

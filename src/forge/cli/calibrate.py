@@ -45,7 +45,8 @@ def register(app: typer.Typer) -> None:
             from forge.adapt.body_settings import BodySettings, settings_path, write_body_settings
             from forge.cli.evolution import _task_files
             from forge.evolution.config import ExecutorConfig
-            from forge.studies.calibration import DEFAULT_CANDIDATES, CalibrationSpec, parse_candidate, reward_digest
+            from forge.studies.calibration import ZERO_SHOT, DEFAULT_CANDIDATES, CalibrationSpec, parse_candidate
+            from forge.studies.calibration import reward_digest
             from forge.studies.calibration import run_calibration
             from forge.errors import ConfigError
             from forge.evolution.settings import parse_overrides
@@ -72,7 +73,7 @@ def register(app: typer.Typer) -> None:
                            info=f"{len(spec.candidates)} settings x {len(spec.seeds)} seeds")
 
             def finished(row: dict) -> None:
-                finished_steps[0] += spec.budget
+                finished_steps[0] += 0 if row["candidate"] == ZERO_SHOT else spec.budget
                 running.pop(f"{row['candidate']}.seed{row['seed']}", None)
                 what = f"{row['fitness']:.3f}" if row["error"] is None else f"failed: {row['error'].splitlines()[0]}"
                 console.print(f"  {row['candidate']} seed {row['seed']}: {what}")
@@ -95,13 +96,19 @@ def register(app: typer.Typer) -> None:
                                       calibration=result.record(command))
                 write_body_settings(prior, chosen)
             if as_json:
+                zero = result.zero_shot
                 print(json.dumps({"chosen": best.candidate.name, "env_steps": spec.env_steps,
                                   "candidates": [s.to_dict() for s in result.summaries],
+                                  "zero_shot": None if zero is None else zero.to_dict(),
                                   "written": str(settings_path(prior)) if write else None}, indent=2))
                 return
             table = Table(title=f"fine-tuning settings for {task} ({spec.budget:,} env steps, fitness per seed)")
             for col in ("candidate", "settings", "per seed", "mean ± std", "worst"):
                 table.add_column(col)
+            if result.zero_shot is not None:
+                z = result.zero_shot
+                table.add_row(f"({ZERO_SHOT})", "π(·, z*) before fine-tuning", " / ".join(f"{f:.2f}" for f in z.fitness),
+                              f"{z.mean:.3f} ± {z.std:.3f}", f"{z.worst:.3f}")
             for s in result.summaries:
                 mark = " ✓" if s is best else ""
                 table.add_row(s.candidate.name + mark, s.candidate.describe(),

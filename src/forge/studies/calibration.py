@@ -32,6 +32,8 @@ from forge.io import atomic_write_json, read_json
 
 SPEC_FILE = "spec.json"
 CELLS_FILE = "cells.jsonl"
+ZERO_SHOT = "zero-shot"
+"""The row of pi(., z*) before fine-tuning (the preset's skill fit), never a candidate to choose."""
 
 
 @dataclass(frozen=True)
@@ -88,6 +90,9 @@ class CalibrationSpec:
     preset: str = "cpu"
     eval_episodes: int | None = None
     task_options: Mapping[str, Any] = field(default_factory=dict)
+    zero_shot: bool = True
+    """Also score pi(., z*) before any fine-tuning, per seed (evaluation only, no env steps of training):
+    what the start alone gives, and so what the fine-tuning of each candidate adds to it or loses."""
 
     def __post_init__(self) -> None:
         from forge.adapt.body_settings import validate_settings
@@ -95,6 +100,8 @@ class CalibrationSpec:
         if not self.candidates:
             raise ConfigError("a calibration needs at least one candidate setting")
         names = [c.name for c in self.candidates]
+        if ZERO_SHOT in names:
+            raise ConfigError(f"{ZERO_SHOT!r} names the start's own row; call the candidate something else")
         if len(set(names)) != len(names):
             raise ConfigError(f"candidate names must differ, got {names}")
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
@@ -151,12 +158,14 @@ class CandidateSummary:
 
 def summarise(spec: CalibrationSpec, rows: Sequence[Mapping[str, Any]]) -> list[CandidateSummary]:
     """Per candidate, in the spec's order, the fitness of its finished cells (seed order)."""
-    out = []
-    for c in spec.candidates:
-        mine = sorted((r for r in rows if r["candidate"] == c.name), key=lambda r: r["seed"])
-        out.append(CandidateSummary(c, tuple(float(r["fitness"]) for r in mine if r.get("error") is None),
-                                    sum(r.get("error") is not None for r in mine)))
-    return out
+    return [summary_of(c, rows) for c in spec.candidates]
+
+
+def summary_of(candidate: Candidate, rows: Sequence[Mapping[str, Any]]) -> CandidateSummary:
+    """One row name's finished cells, in seed order."""
+    mine = sorted((r for r in rows if r["candidate"] == candidate.name), key=lambda r: r["seed"])
+    return CandidateSummary(candidate, tuple(float(r["fitness"]) for r in mine if r.get("error") is None),
+                            sum(r.get("error") is not None for r in mine))
 
 
 def choose(summaries: Sequence[CandidateSummary]) -> CandidateSummary:
@@ -184,9 +193,16 @@ class Calibration:
         return summarise(self.spec, self.rows)
 
     @property
+    def zero_shot(self) -> CandidateSummary | None:
+        """The start's own fitness per seed, when the spec measures it."""
+        if not self.spec.zero_shot:
+            return None
+        return summary_of(Candidate(ZERO_SHOT), self.rows)
+
+    @property
     def complete(self) -> bool:
         done = {(r["candidate"], r["seed"]) for r in self.rows}
-        return all((c.name, s) in done for c in self.spec.candidates for s in self.spec.seeds)
+        return all((name, s) in done for name in cell_names(self.spec) for s in self.spec.seeds)
 
     def chosen(self) -> CandidateSummary:
         if not self.complete:
@@ -196,10 +212,17 @@ class Calibration:
     def record(self, command: str = "") -> dict[str, Any]:
         """What the prior's settings file keeps about how its settings were chosen."""
         best = self.chosen()
+        zero = self.zero_shot
         return {"task": self.spec.task, "reward_sha256": self.spec.reward_sha256, "budget": self.spec.budget,
                 "seeds": list(self.spec.seeds), "eval_episodes": self.spec.eval_episodes,
                 "env_steps": self.spec.env_steps, "chosen": best.candidate.name,
-                "candidates": [s.to_dict() for s in self.summaries], "command": command}
+                "candidates": [s.to_dict() for s in self.summaries],
+                "zero_shot": None if zero is None else zero.to_dict(), "command": command}
+
+
+def cell_names(spec: CalibrationSpec) -> list[str]:
+    """The row names a calibration trains: the zero-shot reference (when measured), then every candidate."""
+    return ([ZERO_SHOT] if spec.zero_shot else []) + [c.name for c in spec.candidates]
 
 
 def read_cells(path: Path) -> list[dict[str, Any]]:
@@ -237,7 +260,7 @@ def open_study(out_dir: str | Path, spec: CalibrationSpec) -> list[dict[str, Any
                               "pass the same options to resume it, or another --out")
     else:
         atomic_write_json(stored, spec.to_dict())
-    wanted = {(c.name, s) for c in spec.candidates for s in spec.seeds}
+    wanted = {(name, s) for name in cell_names(spec) for s in spec.seeds}
     return [r for r in read_cells(out_dir / CELLS_FILE) if (r["candidate"], r["seed"]) in wanted]
 
 
@@ -282,14 +305,15 @@ def run_calibration(
     done = {(r["candidate"], r["seed"]) for r in rows}
     files = task_file_payload(task_files)
     jobs, cells = [], {}
-    for candidate in spec.candidates:
+    rows_to_train = ([(Candidate(ZERO_SHOT), 0)] if spec.zero_shot else []) + [(c, spec.budget) for c in spec.candidates]
+    for candidate, budget in rows_to_train:
         for seed in spec.seeds:
             if (candidate.name, seed) in done:
                 continue
             config = AdaptConfig.from_preset(spec.preset, **candidate.overrides(), initial_policy="prior",
                                              eval_episodes=spec.eval_episodes)
             job = CandidateJob(id=f"{candidate.name}.seed{seed}", task=spec.task, reward_source=reward_source,
-                               budget=spec.budget, learner=SF_LEARNER, seed=seed, adapt_config=config,
+                               budget=budget, learner=SF_LEARNER, seed=seed, adapt_config=config,
                                task_options=dict(spec.task_options), task_files=files, adapt_preset=spec.preset)
             jobs.append(job)
             cells[job.id] = (candidate.name, seed)
