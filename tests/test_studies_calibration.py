@@ -15,7 +15,7 @@ from forge.adapt.bench import untrained_prior
 from forge.adapt.body_settings import BodySettings, read_body_settings, settings_path, write_body_settings
 from forge.studies.calibration import (
     CELLS_FILE, DEFAULT_CANDIDATES, Candidate, CalibrationSpec, CandidateSummary, choose, parse_candidate,
-    reward_digest, run_calibration,
+    reward_digest, run_calibration, separation,
 )
 from forge.cli import build_app
 from forge.errors import ConfigError
@@ -64,6 +64,12 @@ def test_the_best_mean_is_chosen_a_tie_goes_to_the_earlier_and_a_failure_cannot_
     assert choose(summaries).candidate == b and choose(summaries).worst == 0.5
     with pytest.raises(ConfigError, match="no candidate finished"):
         choose([CandidateSummary(c, (), failed=2)])
+    # b leads a by 0.033 with stds of 1.36 and 1.0 over 3 seeds: a standard error of 0.98, no clear lead
+    apart = separation(summaries, summaries[1])
+    assert apart.runner_up == "preset" and apart.lead == pytest.approx(0.1 / 3)
+    assert apart.standard_error == pytest.approx(((1.0 + 1.361371857 ** 2) / 3) ** 0.5, rel=1e-6) and not apart.clear
+    far = [CandidateSummary(a, (1.0, 1.1, 0.9)), CandidateSummary(b, (3.0, 3.1, 2.9))]
+    assert separation(far, far[1]).clear and separation(far[:1], far[0]) is None
 
 
 def test_a_calibration_scores_what_a_run_would_and_resumes_cell_by_cell(prior_dir, tmp_path):

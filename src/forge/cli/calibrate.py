@@ -46,7 +46,7 @@ def register(app: typer.Typer) -> None:
             from forge.cli.evolution import _task_files
             from forge.evolution.config import ExecutorConfig
             from forge.studies.calibration import ZERO_SHOT, DEFAULT_CANDIDATES, CalibrationSpec, parse_candidate
-            from forge.studies.calibration import reward_digest
+            from forge.studies.calibration import reward_digest, separation
             from forge.studies.calibration import run_calibration
             from forge.errors import ConfigError
             from forge.evolution.settings import parse_overrides
@@ -100,6 +100,7 @@ def register(app: typer.Typer) -> None:
                 print(json.dumps({"chosen": best.candidate.name, "env_steps": spec.env_steps,
                                   "candidates": [s.to_dict() for s in result.summaries],
                                   "zero_shot": None if zero is None else zero.to_dict(),
+                                  "separation": result.record(command)["separation"],
                                   "written": str(settings_path(prior)) if write else None}, indent=2))
                 return
             table = Table(title=f"fine-tuning settings for {task} ({spec.budget:,} env steps, fitness per seed)")
@@ -117,6 +118,11 @@ def register(app: typer.Typer) -> None:
             out.print(table)
             out.print(f"chosen: [bold]{best.candidate.name}[/] ({best.candidate.describe()}); "
                       f"the calibration cost {spec.env_steps:,} env steps")
+            apart = separation(result.summaries, best)
+            if apart is not None and not apart.clear:
+                out.print(f"[yellow]its lead over {apart.runner_up} ({apart.lead:.3f}) is within two standard errors "
+                          f"of the seeds' noise ({2 * apart.standard_error:.3f}): more seeds (--seed) would tell them "
+                          "apart[/]")
             if write:
                 out.print(f"wrote {settings_path(prior)}: runs with --prior {prior} now fine-tune with these settings "
                           "(--set adapt.KEY=... still overrides them)")

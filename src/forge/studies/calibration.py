@@ -181,6 +181,30 @@ def choose(summaries: Sequence[CandidateSummary]) -> CandidateSummary:
     return best
 
 
+@dataclass(frozen=True)
+class Separation:
+    """How far the chosen candidate is ahead of the next best, against the seeds' noise."""
+
+    runner_up: str
+    lead: float
+    standard_error: float
+
+    @property
+    def clear(self) -> bool:
+        """The lead exceeds two standard errors of the difference of the two means (about 95 %)."""
+        return self.lead > 2.0 * self.standard_error
+
+
+def separation(summaries: Sequence[CandidateSummary], best: CandidateSummary) -> Separation | None:
+    """The chosen candidate's lead over the next best eligible one; None when there is no other."""
+    others = [s for s in summaries if s is not best and s.fitness and not s.failed]
+    if not others:
+        return None
+    second = max(others, key=lambda s: s.mean)
+    se = math.sqrt(best.std ** 2 / len(best.fitness) + second.std ** 2 / len(second.fitness))
+    return Separation(second.candidate.name, best.mean - second.mean, se)
+
+
 @dataclass
 class Calibration:
     """A finished (or partly finished) calibration and its choice."""
@@ -212,8 +236,9 @@ class Calibration:
     def record(self, command: str = "") -> dict[str, Any]:
         """What the prior's settings file keeps about how its settings were chosen."""
         best = self.chosen()
-        zero = self.zero_shot
-        return {"task": self.spec.task, "reward_sha256": self.spec.reward_sha256, "budget": self.spec.budget,
+        zero, apart = self.zero_shot, separation(self.summaries, best)
+        return {"separation": None if apart is None else {**asdict(apart), "clear": apart.clear},
+                "task": self.spec.task, "reward_sha256": self.spec.reward_sha256, "budget": self.spec.budget,
                 "seeds": list(self.spec.seeds), "eval_episodes": self.spec.eval_episodes,
                 "env_steps": self.spec.env_steps, "chosen": best.candidate.name,
                 "candidates": [s.to_dict() for s in self.summaries],
