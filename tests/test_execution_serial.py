@@ -93,3 +93,20 @@ def test_a_job_stream_is_taken_as_it_fills():
     assert got == ["a", "b"] and stream.ended
     listed = as_stream(["x", "y"])
     assert listed.ready() == ["x", "y"] and listed.next(timeout=0) is None and listed.ended
+
+
+def test_a_trainers_step_reports_reach_executors_as_steps_taken_so_far():
+    """train_candidate reports each step it takes (progress(1)); an executor's events carry the total
+    so far, so a throttled executor that forwards only some calls still shows where a candidate is."""
+    from forge.adapt.candidate import CandidateResult
+
+    def one_step_at_a_time(task, source, init, budget, config, *, learner, prior, seed, progress):
+        for _ in range(budget):
+            progress(1)
+        return CandidateResult(fitness=1.0, checkpoint=None)
+
+    seen: list[int] = []
+    job = CandidateJob(id="c", task="cheetah-run", reward_source="", budget=7, learner="forge-sf", seed=0,
+                       adapt_config=AdaptConfig(), uses_prior=False)
+    run_job(job, one_step_at_a_time, None, seen.append)
+    assert seen == [1, 2, 3, 4, 5, 6, 7]

@@ -167,9 +167,18 @@ def run_job(
     """Train one candidate in this process and return its payload; any exception becomes a failure.
 
     Exceptions are caught here (not in the driver) so the traceback the designer may see is the
-    learner's own, and a candidate that raises costs nothing but itself.
+    learner's own, and a candidate that raises costs nothing but itself. A trainer reports the env
+    steps it has just taken (``progress(n)``, as ``train_candidate`` does); ``progress`` here is called
+    with the steps taken so far, what an executor's events carry, so an executor that passes on only
+    some of the calls (they throttle) still reports the right total.
     """
     start = time.perf_counter()
+    if progress is not None:
+        report, taken = progress, [0]
+
+        def progress(steps: int) -> None:
+            taken[0] += int(steps)
+            report(taken[0])
     try:
         from forge.tasks import get_task
 

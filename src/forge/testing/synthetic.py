@@ -112,8 +112,8 @@ def train(
     chunks = 10
     for c in range(chunks):
         _cpu_work(work * budget // chunks, int(cfg.get("matrix", 64)))
-        if progress is not None:
-            progress((c + 1) * budget // chunks)
+        if progress is not None:  # the steps of this chunk, as train_candidate reports its steps
+            progress((c + 1) * budget // chunks - c * budget // chunks)
     if trace is not None:
         trace.unlink(missing_ok=True)
     w = weight_of(reward_source)
