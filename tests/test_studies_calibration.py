@@ -70,6 +70,9 @@ def test_the_best_mean_is_chosen_a_tie_goes_to_the_earlier_and_a_failure_cannot_
     assert apart.standard_error == pytest.approx(((1.0 + 1.361371857 ** 2) / 3) ** 0.5, rel=1e-6) and not apart.clear
     far = [CandidateSummary(a, (1.0, 1.1, 0.9)), CandidateSummary(b, (3.0, 3.1, 2.9))]
     assert separation(far, far[1]).clear and separation(far[:1], far[0]) is None
+    # the chosen one compares by name: a summary made again is the same candidate, never its own runner-up
+    again = separation(far, CandidateSummary(b, (3.0, 3.1, 2.9)))
+    assert again.runner_up == "preset" and again.lead == pytest.approx(2.0)
 
 
 def test_a_calibration_scores_what_a_run_would_and_resumes_cell_by_cell(prior_dir, tmp_path):

@@ -111,7 +111,7 @@ def register(app: typer.Typer) -> None:
                 table.add_row(f"({ZERO_SHOT})", "π(·, z*) before fine-tuning", " / ".join(f"{f:.2f}" for f in z.fitness),
                               f"{z.mean:.3f} ± {z.std:.3f}", f"{z.worst:.3f}")
             for s in result.summaries:
-                mark = " ✓" if s is best else ""
+                mark = " ✓" if s.candidate.name == best.candidate.name else ""
                 table.add_row(s.candidate.name + mark, s.candidate.describe(),
                               " / ".join(f"{f:.2f}" for f in s.fitness) + (f" ({s.failed} failed)" if s.failed else ""),
                               f"{s.mean:.3f} ± {s.std:.3f}", f"{s.worst:.3f}")

@@ -197,7 +197,7 @@ class Separation:
 
 def separation(summaries: Sequence[CandidateSummary], best: CandidateSummary) -> Separation | None:
     """The chosen candidate's lead over the next best eligible one; None when there is no other."""
-    others = [s for s in summaries if s is not best and s.fitness and not s.failed]
+    others = [s for s in summaries if s.candidate.name != best.candidate.name and s.fitness and not s.failed]
     if not others:
         return None
     second = max(others, key=lambda s: s.mean)
