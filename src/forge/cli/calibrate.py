@@ -90,6 +90,7 @@ def register(app: typer.Typer) -> None:
                 raise typer.Exit(130) from None
             bar.close()
             best = result.chosen()
+            apart = separation(result.summaries, best)
             command = "forge " + " ".join(shlex.quote(a) for a in sys.argv[1:])
             if write:
                 chosen = BodySettings(preset=spec.preset, settings=best.candidate.overrides(),
@@ -100,7 +101,7 @@ def register(app: typer.Typer) -> None:
                 print(json.dumps({"chosen": best.candidate.name, "env_steps": spec.env_steps,
                                   "candidates": [s.to_dict() for s in result.summaries],
                                   "zero_shot": None if zero is None else zero.to_dict(),
-                                  "separation": result.record(command)["separation"],
+                                  "separation": None if apart is None else apart.to_dict(),
                                   "written": str(settings_path(prior)) if write else None}, indent=2))
                 return
             table = Table(title=f"fine-tuning settings for {task} ({spec.budget:,} env steps, fitness per seed)")
@@ -118,7 +119,6 @@ def register(app: typer.Typer) -> None:
             out.print(table)
             out.print(f"chosen: [bold]{best.candidate.name}[/] ({best.candidate.describe()}); "
                       f"the calibration cost {spec.env_steps:,} env steps")
-            apart = separation(result.summaries, best)
             if apart is not None and not apart.clear:
                 out.print(f"[yellow]its lead over {apart.runner_up} ({apart.lead:.3f}) is within two standard errors "
                           f"of the seeds' noise ({2 * apart.standard_error:.3f}): more seeds (--seed) would tell them "

@@ -194,6 +194,9 @@ class Separation:
         """The lead exceeds two standard errors of the difference of the two means (about 95 %)."""
         return self.lead > 2.0 * self.standard_error
 
+    def to_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "clear": self.clear}
+
 
 def separation(summaries: Sequence[CandidateSummary], best: CandidateSummary) -> Separation | None:
     """The chosen candidate's lead over the next best eligible one; None when there is no other."""
@@ -236,12 +239,13 @@ class Calibration:
     def record(self, command: str = "") -> dict[str, Any]:
         """What the prior's settings file keeps about how its settings were chosen."""
         best = self.chosen()
-        zero, apart = self.zero_shot, separation(self.summaries, best)
-        return {"separation": None if apart is None else {**asdict(apart), "clear": apart.clear},
-                "task": self.spec.task, "reward_sha256": self.spec.reward_sha256, "budget": self.spec.budget,
+        zero, summaries = self.zero_shot, self.summaries
+        apart = separation(summaries, best)
+        return {"task": self.spec.task, "reward_sha256": self.spec.reward_sha256, "budget": self.spec.budget,
                 "seeds": list(self.spec.seeds), "eval_episodes": self.spec.eval_episodes,
                 "env_steps": self.spec.env_steps, "chosen": best.candidate.name,
-                "candidates": [s.to_dict() for s in self.summaries],
+                "separation": None if apart is None else apart.to_dict(),
+                "candidates": [s.to_dict() for s in summaries],
                 "zero_shot": None if zero is None else zero.to_dict(), "command": command}
 
 
@@ -276,15 +280,15 @@ def open_study(out_dir: str | Path, spec: CalibrationSpec) -> list[dict[str, Any
     """Create the study folder, or check that the one there measures ``spec``; its finished cells."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    stored = out_dir / SPEC_FILE
+    stored, wanted_spec = out_dir / SPEC_FILE, spec.to_dict()
     if stored.is_file():
         before = read_json(stored)
-        if before != spec.to_dict():
-            changed = sorted(k for k in set(before) | set(spec.to_dict()) if before.get(k) != spec.to_dict().get(k))
+        if before != wanted_spec:
+            changed = sorted(k for k in set(before) | set(wanted_spec) if before.get(k) != wanted_spec.get(k))
             raise ConfigError(f"{out_dir} holds a calibration of other settings (differs in {', '.join(changed)}); "
                               "pass the same options to resume it, or another --out")
     else:
-        atomic_write_json(stored, spec.to_dict())
+        atomic_write_json(stored, wanted_spec)
     wanted = {(name, s) for name in cell_names(spec) for s in spec.seeds}
     return [r for r in read_cells(out_dir / CELLS_FILE) if (r["candidate"], r["seed"]) in wanted]
 
