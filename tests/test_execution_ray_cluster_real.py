@@ -40,6 +40,7 @@ def population(run_dir) -> dict[str, float]:
     return {i: store.read_result(i)["fitness"] for i in store.finished_ids()}
 
 
+@pytest.mark.slow  # 40 s; the default suite keeps the synthetic two-node test (test_execution_ray_cluster.py)
 def test_real_learner_task_file_and_its_package_on_two_nodes(tmp_path, monkeypatch):
     prior = tmp_path / "prior"
     result = CliRunner().invoke(build_app(), [

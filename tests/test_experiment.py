@@ -293,6 +293,7 @@ def test_cli_experiment_status_and_report(tmp_path):
     assert ExperimentStore(root).read_spec().seeds == (0, 1)
 
 
+@pytest.mark.slow  # 35 s; test_cli_experiment_status_and_report keeps an experiment's report in the default suite
 def test_report_pools_several_experiments_of_one_task(tmp_path):
     """A grid grown later (another method, more seeds) reports as one page; unlike runs are refused."""
     from forge.cli import build_app

@@ -36,7 +36,7 @@ def prior_dir(tmp_path_factory):
 def _spec(**changes) -> CalibrationSpec:
     settings = dict(task="cheetah-run", reward_sha256=reward_digest(REWARD),
                     candidates=(Candidate("preset", FAST), Candidate("slow", FAST + (("lr", 1e-5),))),
-                    seeds=(0, 1), budget=150, eval_episodes=1)
+                    seeds=(0, 1), budget=100, eval_episodes=1)
     settings.update(changes)
     return CalibrationSpec(**settings)
 
@@ -52,7 +52,7 @@ def test_candidates_parse_by_name_or_by_settings():
         _spec(candidates=(Candidate("a"), Candidate("a", (("lr", 1e-4),))))
     with pytest.raises(ConfigError, match="leave initial_policy out"):
         _spec(candidates=(Candidate("f", (("initial_policy", "fresh"),)),))
-    assert _spec().env_steps == 2 * 2 * 150
+    assert _spec().env_steps == 2 * 2 * 100
 
 
 def test_the_best_mean_is_chosen_a_tie_goes_to_the_earlier_and_a_failure_cannot_win():
@@ -97,7 +97,7 @@ def test_a_calibration_scores_what_a_run_would_and_resumes_cell_by_cell(prior_di
     assert result.complete and all(r["error"] is None for r in result.rows)
     # a cell is exactly an evolution child's training and evaluation with those settings
     config = AdaptConfig.from_preset("cpu", **dict(FAST), lr=1e-5, eval_episodes=1)
-    direct = train_candidate(get_task("cheetah-run"), REWARD, None, 150, config, prior=SkillPrior.load(prior_dir), seed=1)
+    direct = train_candidate(get_task("cheetah-run"), REWARD, None, 100, config, prior=SkillPrior.load(prior_dir), seed=1)
     assert result.rows[5]["fitness"] == direct.fitness
     # killed during its last cell: the torn line is dropped and only that cell trains again, to the same number
     lines = (out / CELLS_FILE).read_text().splitlines()
@@ -109,7 +109,7 @@ def test_a_calibration_scores_what_a_run_would_and_resumes_cell_by_cell(prior_di
     assert resumed.zero_shot == result.zero_shot
     assert resumed.chosen().candidate.name == choose(result.summaries).candidate.name
     record = resumed.record("forge calibrate ...")
-    assert record["env_steps"] == 600 and record["chosen"] == resumed.chosen().candidate.name
+    assert record["env_steps"] == 400 and record["chosen"] == resumed.chosen().candidate.name
     # the same folder with other settings is refused, not mixed
     with pytest.raises(ConfigError, match="holds a calibration of other settings.*budget"):
         run_calibration(prior_dir, _spec(budget=300), REWARD, out)
