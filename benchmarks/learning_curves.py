@@ -70,6 +70,7 @@ class Mark:
     mean_length: float
     train_wall_s: float
     held_pose: int | None = None  # evaluation episodes that held a pose (measured against the prior's buffer)
+    kept_from: int | None = None  # keep_best_window: env steps of the earlier copy scored here (None: the current)
 
 
 @dataclass
@@ -133,7 +134,8 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
         ev = evaluate(task, holder["policy"](), cell.eval_episodes, seed=10_000, pose_scale=scale)
         done = time.perf_counter()
         held = sum(ev.held_pose) if scale is not None else None
-        result.marks.append(Mark(steps, ev.fitness, ev.mean_length, t - clock["t0"] - clock["eval"], held))
+        kept = holder.get("kept_from", lambda: None)()
+        result.marks.append(Mark(steps, ev.fitness, ev.mean_length, t - clock["t0"] - clock["eval"], held, kept))
         clock["eval"] += done - t
 
     def on_step(n: int) -> None:
@@ -154,7 +156,8 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
         prior = SkillPrior.load(cell.prior)
         tuner = SFFineTuner(prior, task, reward, config, seed=cell.seed)
         result.skill_r2, result.start_used = float(tuner.fit.r2), tuner.start
-        holder["policy"] = tuner.policy
+        holder["policy"] = tuner.returned_policy  # with keep_best_window: what a child ending here returns
+        holder["kept_from"] = lambda: getattr(tuner.keeper and tuner.keeper.choice(), "env_steps", None)
         if 0 in marks:
             score(0)
         metrics = tuner.train(budget, on_step).metrics

@@ -392,3 +392,45 @@ def test_a_crash_inside_one_cell_is_recorded_and_the_grid_goes_on(tmp_path, monk
     assert sum(s.status == "finished" for s in by.values()) == 3
     monkeypatch.setattr(runner, "run_cell", real)
     assert all(s.status == "finished" for s in run_experiment(spec(), tmp_path / "E"))  # resume retries it
+
+
+def test_cells_train_with_the_configuration_the_experiment_started_with(tmp_path, monkeypatch, shipped_prior_dir):
+    """A prior that gains fine-tuning settings (forge calibrate --write) between an experiment's start and
+    its resume changes what the spec resolves to; every cell, started or not, keeps the settings the
+    experiment started with (EXP/configs.json), so its cells stay comparable."""
+    import shutil
+
+    import forge.evolution.loop as loop
+    from forge.adapt.body_settings import BodySettings, write_body_settings
+    from forge.errors import Interrupted
+
+    prior = tmp_path / "prior"
+    shutil.copytree(shipped_prior_dir, prior)
+    grid = spec(methods=("forge-island",), seeds=(0, 1), prior=str(prior),
+                settings=("designer=synthetic", "generations=2", "population=3", "islands=2", "capacity=3", "budget=50"))
+    first, second = grid.cells()
+    root = tmp_path / "E"
+
+    def stopped(self, state):  # the run is stopped before its first generation trains anything
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(loop.Evolution, "_generation", stopped)
+    with pytest.raises(Interrupted):
+        run_experiment(grid, root)
+    assert set(json.loads((root / "configs.json").read_text())) == {first.path, second.path}
+    write_body_settings(prior, BodySettings("cpu", {"actor_anchor": 4.0}, {"task": "cheetah-run"}))
+    assert grid.run_config(first).adapt_from_prior == ("actor_anchor",)
+    with pytest.raises(ConfigError, match="holds a run with a different configuration"):
+        loop.run_evolution(grid.run_config(first), root / first.path)  # the rebuilt config would be refused
+
+    trained = {}
+    monkeypatch.setattr(loop, "run_evolution", lambda config, run_dir, **kw: trained.update({Path(run_dir).name: config}))
+    with pytest.raises(ExperimentIncomplete):  # nothing finishes under the stand-in loop
+        run_experiment(grid, root)
+    assert {k: c.adapt_config().actor_anchor for k, c in trained.items()} == {"seed-0": 0.0, "seed-1": 0.0}
+    # an experiment from before configs.json: a started cell goes on as its run directory says, a new one
+    # takes what its spec resolves to now
+    (root / "configs.json").unlink()
+    with pytest.raises(ExperimentIncomplete):
+        run_experiment(grid, root)
+    assert {k: c.adapt_config().actor_anchor for k, c in trained.items()} == {"seed-0": 0.0, "seed-1": 4.0}

@@ -211,3 +211,14 @@ def test_a_calibration_on_ray_runs_its_cells_in_parallel_to_the_serial_numbers(p
         ray.shutdown()
     by_cell = lambda rows: {(r["candidate"], r["seed"]): r["fitness"] for r in rows}  # noqa: E731
     assert by_cell(on_ray.rows) == by_cell(serial.rows) and len(on_ray.rows) == 2
+
+
+def test_a_cell_that_keeps_the_best_networks_records_which_it_returned(prior_dir, tmp_path):
+    torch.set_num_threads(1)
+    spec = _spec(candidates=(Candidate("preset", FAST), Candidate("best", FAST + (("keep_best_window", 1),))),
+                 seeds=(0,), zero_shot=False)
+    rows = run_calibration(prior_dir, spec, REWARD, tmp_path / "calibration").rows
+    assert "keep_best" not in rows[0]
+    # 100 steps end no 1000-step cheetah episode: no window is complete, the final networks are returned
+    assert rows[1]["keep_best"] == {"window": 1, "kept_from_env_steps": None, "kept_score": None, "last_score": None}
+    assert rows[1]["fitness"] == rows[0]["fitness"]  # and they are the preset's, step for step

@@ -80,6 +80,12 @@ class AdaptConfig:
     ``2 * hold_window`` steps if it does not. 0: never. Noisy episodes never reach the pose the
     deterministic policy settles in, so without probes its states never enter the buffer
     (docs/adapt.md, "Holding a pose")."""
+    keep_best_window: int = 0
+    """FORGE learner: 0 returns the networks as they are at the end of the budget. k >= 1 copies the
+    networks at the start of every training episode, scores each copy by the mean task fitness of the
+    k training episodes from there on (collected anyway, with exploration noise: no extra env step),
+    and returns an earlier copy when it scored strictly above the last complete window
+    (``forge.adapt.keep_best``; docs/adapt.md, "Keeping the best networks")."""
     # SB3 SAC baselines (REvolve-auto, inherit-only)
     sac_lr: float = 3e-4
     """SB3 SAC learning rate."""
@@ -118,6 +124,7 @@ class AdaptConfig:
         require(self.hold_window >= 2, "adapt.hold_window", "be at least 2", self.hold_window)
         require(self.hold_range > 0, "adapt.hold_range", "be positive", self.hold_range)
         require(self.pose_probe_every >= 0, "adapt.pose_probe_every", "be 0 or more", self.pose_probe_every)
+        require(self.keep_best_window >= 0, "adapt.keep_best_window", "be 0 or more", self.keep_best_window)
         require(self.actor_warmup >= 0, "adapt.actor_warmup", "be 0 or more", self.actor_warmup)
         require(self.actor_anchor >= 0, "adapt.actor_anchor", "be 0 or more", self.actor_anchor)
         for name in ("noise_std", "noise_clip", "ridge", "sac_learning_starts"):

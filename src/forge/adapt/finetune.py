@@ -24,6 +24,7 @@ import torch
 
 from forge.adapt.checkpoint import Checkpoint
 from forge.adapt.config import AdaptConfig
+from forge.adapt.keep_best import KeepBest
 from forge.adapt.reward_env import CandidateReward
 from forge.adapt.sf_checkpoint import SF_KIND, ActionScale, load_sf_weights, network_shapes
 from forge.adapt.skill import SkillFit, fit_skill, refit_skill
@@ -33,6 +34,7 @@ from forge.prior.networks import (
 )
 from forge.tasks import TaskSpec
 from forge.tasks.holding import holds_pose
+from forge.tasks.rollout import stack_steps
 
 if TYPE_CHECKING:  # signatures only: the prior package imports torch and gymnasium
     from forge.prior.artifact import SkillPrior
@@ -190,6 +192,7 @@ class SFFineTuner:
         self.n_on = config.batch_size - self.n_off
         self.updates = 0
         self._loss_scale = torch.ones(2, device=device)
+        self.keeper: KeepBest | None = None  # made by train() when ``keep_best_window`` is set
 
     # ------------------------------------------------------------------ acting
 
@@ -205,6 +208,19 @@ class SFFineTuner:
         from forge.adapt.policy import skill_policy
 
         return skill_policy(self.actor, self.fit.z_hat, self.task, self.device)
+
+    def returned_policy(self) -> Callable[[np.ndarray], np.ndarray]:
+        """The deterministic policy :meth:`train` would hand back if its budget ended now: the kept copy
+        of ``keep_best_window`` when there is one, else :meth:`policy` (learning curves score this)."""
+        from forge.adapt.policy import skill_policy
+
+        kept = None if self.keeper is None else self.keeper.choice()
+        if kept is None:
+            return self.policy()
+        actor_state, _, fit = kept.state
+        actor = copy.deepcopy(self.actor)
+        actor.load_state_dict(actor_state)
+        return skill_policy(actor, fit.z_hat, self.task, self.device)
 
     # ------------------------------------------------------------------ learning
 
@@ -277,6 +293,19 @@ class SFFineTuner:
         return holds_pose(online.next_obs.index_select(0, rows).cpu().numpy(), self.pose_scale(), window,
                           self.cfg.hold_range)
 
+    def networks_state(self) -> tuple[dict, dict, SkillFit]:
+        """A copy of what the returned policy and checkpoint are made of (the actor, psi and the skill)."""
+        def copy_of(module: torch.nn.Module) -> dict:
+            return {k: v.detach().clone() for k, v in module.state_dict().items()}
+
+        return copy_of(self.actor), copy_of(self.sf), self.fit
+
+    def restore(self, state: tuple[dict, dict, SkillFit]) -> None:
+        actor, sf, fit = state
+        self.actor.load_state_dict(actor)
+        self.sf.load_state_dict(sf)
+        self.fit = fit
+
     def refit(self, online: OnlineBuffer, start: int, stop: int) -> None:
         if stop > start:
             self.fit = refit_skill(self.fit, online.phi_next[start:stop], online.reward[start:stop], self.cfg.ridge)
@@ -297,12 +326,18 @@ class SFFineTuner:
         obs = torch.as_tensor(obs_np, dtype=torch.float32, device=device)
         ep_return, ep_len, last_fit = 0.0, 0, 0
         probe = PoseProbe(cfg.pose_probe_every, cfg.hold_window)
+        keeper = self.keeper = KeepBest(cfg.keep_best_window, self.networks_state) if cfg.keep_best_window else None
+        signals: list[dict[str, np.ndarray]] = []  # this episode's fitness signals (only with a keeper)
+        if keeper is not None:
+            keeper.episode_started(0)
         start = window_start = time.perf_counter()
         for step in range(1, budget + 1):
             a = self.act(obs, noise=not probe.active)
             env_action = scale.to_env(a.cpu().numpy())
-            next_np, _, terminated, truncated, info = env.step(env_action)
+            next_np, env_r, terminated, truncated, info = env.step(env_action)
             r, _ = self.reward.step_reward(env, next_np, env_action, info)
+            if keeper is not None:
+                signals.append(task.read_signals(env, next_np, env_action, dict(info, env_reward=float(env_r))))
             next_obs = torch.as_tensor(next_np, dtype=torch.float32, device=device)
             with torch.no_grad():
                 phi_next = self.prior.features(next_obs[None])[0]
@@ -315,6 +350,10 @@ class SFFineTuner:
                 self.reward.end_episode()
                 episodes.append({"env_steps": step, "return": ep_return, "length": ep_len,
                                  "held_pose": self._held_pose(online, ep_len)})
+                if keeper is not None:
+                    episodes[-1]["fitness"] = task.fitness(stack_steps(signals))
+                    keeper.episode_ended(episodes[-1]["fitness"])
+                    signals.clear()
                 probe.episode_ended(step, ep_len)
                 next_np, _ = env.reset()
                 next_obs = torch.as_tensor(next_np, dtype=torch.float32, device=device)
@@ -326,6 +365,8 @@ class SFFineTuner:
                 self.refit(online, last_fit, online.size)
                 last_fit = online.size
                 fits.append(dict(self.fit.to_dict(), env_steps=step))
+            if keeper is not None and ep_len == 0 and step < budget:
+                keeper.episode_started(step)  # after this step's update and refit: what the next episode runs
             if step % 1000 == 0 or step == budget:
                 now = time.perf_counter()
                 curve.append({"env_steps": step, **stats.window(),
@@ -336,6 +377,9 @@ class SFFineTuner:
         if ep_len:
             self.reward.end_episode()
         env.close()
+        kept = None if keeper is None else keeper.choice()
+        if kept is not None:
+            self.restore(kept.state)
         wall = time.perf_counter() - start
         metrics = {
             "learner": SF_KIND,
@@ -352,6 +396,8 @@ class SFFineTuner:
             "pose_probes": probe.records,
             "start": self.start,
         }
+        if keeper is not None:
+            metrics["keep_best"] = keeper.summary(kept)
         return FineTuneResult(actor=self.actor, sf=self.sf, fit=self.fit, metrics=metrics)
 
 

@@ -31,10 +31,55 @@ def _resume_hint(store: ExperimentStore) -> str:
 
 
 def run_cell(spec: ExperimentSpec, cell: Cell, root: str | Path, *, observer: Any = None, trainer: Any = None) -> None:
-    """Run or continue one cell's run directory (the loop skips whatever is already finished)."""
+    """Run or continue one cell's run directory (the loop skips whatever is already finished).
+
+    The cell trains with the configuration the experiment resolved for it when the grid first ran
+    (``EXP/configs.json``; for a cell started before that file existed, its run directory's
+    ``config.json``), and only where its candidates run comes from the experiment now. What the spec
+    resolves to can change between start and resume without any option changing (a prior that gained
+    ``finetune_settings.json`` from ``forge calibrate --write`` fills other ``adapt`` keys), and every
+    cell of one experiment must train with the settings the experiment started with."""
     from forge.evolution.loop import run_evolution
 
-    run_evolution(spec.run_config(cell), ExperimentStore(root).cell_dir(cell), observer=observer, trainer=trainer)
+    store = ExperimentStore(root)
+    run_evolution(_cell_config(spec, cell, store), store.cell_dir(cell), observer=observer, trainer=trainer)
+
+
+def _cell_config(spec: ExperimentSpec, cell: Cell, store: ExperimentStore) -> Any:
+    import dataclasses
+
+    from forge.evolution.config import RunConfig
+    from forge.evolution.resume import load_run_config
+    from forge.evolution.store import RunStore
+
+    fresh = spec.run_config(cell)
+    stored = store.configs().get(cell.path)
+    if stored is not None:
+        config = RunConfig.from_dict({k: v for k, v in stored.items() if k != "resolved"})
+    elif RunStore(store.cell_dir(cell)).exists():
+        config = load_run_config(store.cell_dir(cell))
+    else:
+        return fresh
+    llm = config.llm  # a key given in the experiment's settings is never stored; it comes back from them
+    if llm is not None and fresh.llm is not None and fresh.llm.api_key:
+        llm = dataclasses.replace(llm, api_key=fresh.llm.api_key)
+    return dataclasses.replace(config, executor=fresh.executor, llm=llm)
+
+
+def _store_configs(spec: ExperimentSpec, store: ExperimentStore, configs: Mapping[str, Any]) -> None:
+    """Record the configuration of every cell not recorded yet: the one a started cell's run directory
+    holds, else the one resolved now (``configs``, from :meth:`ExperimentSpec.check`)."""
+    from forge.evolution.assembly import resolved_config_dict
+    from forge.evolution.store import RunStore
+
+    known = store.configs()
+    missing = [c for c in spec.cells() if c.path not in known]
+    if not missing:
+        return
+    for cell in missing:
+        run = RunStore(store.cell_dir(cell))
+        known[cell.path] = run.read_config() if run.exists() else resolved_config_dict(configs[cell.path])
+    store.write_configs(known)
 
 
 def error_text(exc: Exception) -> str:
@@ -86,8 +131,10 @@ def run_experiment(
             raise ConfigError(
                 f"{store.root} holds another experiment; continue it with `forge experiment resume {store.root}` "
                 "or pick another --out")
-    generations = {path: config.evolution.generations for path, config in spec.check().items()}
+    configs = spec.check()
+    generations = {path: config.evolution.generations for path, config in configs.items()}
     store.write_spec(spec)
+    _store_configs(spec, store, configs)
     cells = spec.cells()
     todo = [c for c in cells if store.state(c).status != "finished"]
     observer.experiment_start(spec, store.root, todo)

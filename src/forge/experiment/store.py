@@ -1,7 +1,8 @@
 """The experiment directory: its spec, its cells' run directories, and the record of failed cells.
 
-``EXP/experiment.json`` (and ``.yaml``) hold the spec; ``EXP/<label>/<variant>/seed-N`` are the
-cells' run directories; ``EXP/cells.json`` lists the cells whose last attempt failed, with the error.
+``EXP/experiment.json`` (and ``.yaml``) hold the spec; ``EXP/configs.json`` each cell's configuration as
+resolved when the grid first ran it; ``EXP/<label>/<variant>/seed-N`` are the cells' run directories;
+``EXP/cells.json`` lists the cells whose last attempt failed, with the error.
 A cell's status is read from its own ``state.json``, so there is nothing else to keep in step.
 """
 
@@ -17,6 +18,7 @@ from forge.io import atomic_write_json, atomic_write_text, read_json
 
 SPEC_FILE = "experiment.json"
 CELLS_FILE = "cells.json"
+CONFIGS_FILE = "configs.json"
 
 
 @dataclass(frozen=True)
@@ -55,6 +57,19 @@ class ExperimentStore:
 
     def cell_dir(self, cell: Cell) -> Path:
         return self.root / cell.path
+
+    def configs(self) -> dict[str, dict]:
+        """Each cell's stored configuration (``config.json`` form) by cell path; {} before the first run."""
+        path = self.root / CONFIGS_FILE
+        if not path.is_file():
+            return {}
+        try:
+            return dict(read_json(path))
+        except ValueError as exc:
+            raise ConfigError(f"{path} is not valid JSON ({exc}); it was not written by forge experiment") from None
+
+    def write_configs(self, configs: Mapping[str, dict]) -> None:
+        atomic_write_json(self.root / CONFIGS_FILE, dict(configs))
 
     def errors(self) -> dict[str, str]:
         path = self.root / CELLS_FILE

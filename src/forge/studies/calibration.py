@@ -354,6 +354,8 @@ def run_calibration(
                "skill_r2": (result.metrics.get("skill_fits") or [{}])[0].get("r2") if result.ok else None,
                "wall_time_s": result.wall_time_s, "env_steps": result.env_steps,
                "error": None if result.ok else result.error}
+        if result.ok and "keep_best" in result.metrics:  # which networks the cell returned, and why
+            row["keep_best"] = {k: v for k, v in result.metrics["keep_best"].items() if k != "scores"}
         _append_line(Path(out_dir) / CELLS_FILE, row)
         rows.append(row)
         if on_cell is not None:

@@ -54,7 +54,8 @@ class EvalResult:
         }
 
 
-def _stack(rows: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+def stack_steps(rows: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Per-step dicts of one episode (reward inputs or signals) as arrays stacked along axis 0."""
     if not rows:
         return {}
     return {k: np.stack([np.asarray(r[k]) for r in rows]) for k in rows[0]}
@@ -119,8 +120,8 @@ def run_episode(
         observations=np.stack(observations).astype(np.float32),
         actions=np.stack(actions),
         env_rewards=np.asarray(rewards, dtype=np.float64),
-        reward_inputs=_stack(inputs),
-        signals=_stack(signals),
+        reward_inputs=stack_steps(inputs),
+        signals=stack_steps(signals),
         terminated=bool(last and last.terminated),
         truncated=bool(last and last.truncated),
         frames=frames,

@@ -1,0 +1,85 @@
+"""Which networks a fine-tuning hands back: its last ones, or earlier ones that scored better.
+
+Fine-tuning follows the candidate's reward, and the reward is not the fitness: on some bodies the
+start already does what the fitness asks and the reward's gradient leads away from it (Ant's
+zero-shot walk, docs/adapt.md "Keeping the best networks"), on others an early lead fades by the end
+of the budget. :class:`KeepBest` scores the networks by the task fitness of the training episodes
+they collected, which costs no env step, and returns an earlier copy only when its episodes scored
+better than the most recent ones.
+
+The networks are copied at the start of every training episode. With ``window = k`` the copy taken
+at the start of episode i is scored by the mean fitness of episodes i .. i + k - 1 (the episodes it
+and the next few updates collected, with exploration noise). At the end the last complete window
+stands for the final networks: an earlier copy is returned only when its score is strictly higher.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Copies of the networks and the skill taken at the start of one training episode."""
+
+    env_steps: int  # env steps taken before the episode began
+    state: Any  # whatever the fine-tuner needs to restore itself (opaque here)
+
+
+class KeepBest:
+    """Scores episode-start snapshots by the fitness of the episodes that followed them.
+
+    ``copy_state`` takes a snapshot of the learner's networks (called at every episode start), so the
+    caller decides what a restore needs. Pure bookkeeping otherwise: no env, no torch.
+    """
+
+    def __init__(self, window: int, copy_state: Callable[[], Any]):
+        if window < 1:
+            raise ValueError(f"the window must be at least one episode, got {window}")
+        self.window = int(window)
+        self.copy_state = copy_state
+        self._pending: deque[Snapshot] = deque()  # snapshots whose window is not complete yet
+        self._fitness: deque[float] = deque(maxlen=self.window)
+        self.best: Snapshot | None = None
+        self.best_score = -np.inf
+        self.last: Snapshot | None = None
+        self.last_score = -np.inf
+        self.scores: list[dict[str, float]] = []
+
+    def episode_started(self, env_steps: int) -> None:
+        self._pending.append(Snapshot(int(env_steps), self.copy_state()))
+
+    def episode_ended(self, fitness: float) -> None:
+        """A training episode ended with this fitness; the oldest pending window may now be complete."""
+        self._fitness.append(float(fitness))
+        if len(self._fitness) < self.window:
+            return
+        snapshot = self._pending.popleft()
+        score = float(np.mean(self._fitness))
+        self.scores.append({"env_steps": snapshot.env_steps, "score": score})
+        self.last, self.last_score = snapshot, score
+        if score > self.best_score:
+            self.best, self.best_score = snapshot, score
+
+    def choice(self) -> Snapshot | None:
+        """The earlier snapshot to return, or None to keep the final networks.
+
+        The final networks are kept unless an earlier window scored strictly above the last complete
+        one (the newest evidence about them); with no complete window there is nothing to compare."""
+        if self.best is None or self.best is self.last or not self.best_score > self.last_score:
+            return None
+        return self.best
+
+    def summary(self, kept: Snapshot | None) -> dict[str, Any]:
+        """What the metrics record: every window's score and which networks were returned."""
+        return {
+            "window": self.window,
+            "scores": list(self.scores),
+            "kept_from_env_steps": None if kept is None else kept.env_steps,
+            "kept_score": None if kept is None else self.best_score,
+            "last_score": None if self.last is None else self.last_score,
+        }
