@@ -33,9 +33,9 @@ def _resume_hint(store: ExperimentStore) -> str:
 def run_cell(spec: ExperimentSpec, cell: Cell, root: str | Path, *, observer: Any = None, trainer: Any = None) -> None:
     """Run or continue one cell's run directory (the loop skips whatever is already finished).
 
-    The cell trains with the configuration the experiment resolved for it when the grid first ran
-    (``EXP/configs.json``; for a cell started before that file existed, its run directory's
-    ``config.json``), and only where its candidates run comes from the experiment now. What the spec
+    The cell trains with the configuration the experiment recorded for it when the grid first ran
+    (``EXP/configs.json``, see :func:`_store_configs`), and only where its candidates run comes from
+    the experiment now. What the spec
     resolves to can change between start and resume without any option changing (a prior that gained
     ``finetune_settings.json`` from ``forge calibrate --write`` fills other ``adapt`` keys), and every
     cell of one experiment must train with the settings the experiment started with."""
@@ -49,17 +49,12 @@ def _cell_config(spec: ExperimentSpec, cell: Cell, store: ExperimentStore) -> An
     import dataclasses
 
     from forge.evolution.config import RunConfig
-    from forge.evolution.resume import load_run_config
-    from forge.evolution.store import RunStore
 
     fresh = spec.run_config(cell)
     stored = store.configs().get(cell.path)
-    if stored is not None:
-        config = RunConfig.from_dict({k: v for k, v in stored.items() if k != "resolved"})
-    elif RunStore(store.cell_dir(cell)).exists():
-        config = load_run_config(store.cell_dir(cell))
-    else:
+    if stored is None:  # run_experiment records every cell before any runs; only a bare call gets here
         return fresh
+    config = RunConfig.from_dict({k: v for k, v in stored.items() if k != "resolved"})
     llm = config.llm  # a key given in the experiment's settings is never stored; it comes back from them
     if llm is not None and fresh.llm is not None and fresh.llm.api_key:
         llm = dataclasses.replace(llm, api_key=fresh.llm.api_key)
