@@ -71,6 +71,7 @@ class Mark:
     train_wall_s: float
     held_pose: int | None = None  # evaluation episodes that held a pose (measured against the prior's buffer)
     kept_from: int | None = None  # keep_best_window: env steps of the earlier copy scored here (None: the current)
+    current_fitness: float | None = None  # with kept_from: what the current networks, which it replaced, score
 
 
 @dataclass
@@ -82,11 +83,12 @@ class CellResult:
     held_episodes: int | None = None  # FORGE starts: training episodes that held a pose (docs/adapt.md)
     episodes: int | None = None
     pose_probes: list[dict[str, Any]] | None = None  # FORGE starts with pose_probe_every set: each probe
+    keep_best: dict[str, Any] | None = None  # FORGE starts with keep_best_window set: every copy's score
 
     def to_json(self) -> str:
         d = {"key": self.cell.key(), "cell": asdict(self.cell), "marks": [asdict(m) for m in self.marks],
              "skill_r2": self.skill_r2, "start_used": self.start_used, "held_episodes": self.held_episodes,
-             "episodes": self.episodes, "pose_probes": self.pose_probes}
+             "episodes": self.episodes, "pose_probes": self.pose_probes, "keep_best": self.keep_best}
         return json.dumps(d)
 
 
@@ -132,10 +134,13 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
     def score(steps: int) -> None:
         t = time.perf_counter()
         ev = evaluate(task, holder["policy"](), cell.eval_episodes, seed=10_000, pose_scale=scale)
-        done = time.perf_counter()
         held = sum(ev.held_pose) if scale is not None else None
         kept = holder.get("kept_from", lambda: None)()
-        result.marks.append(Mark(steps, ev.fitness, ev.mean_length, t - clock["t0"] - clock["eval"], held, kept))
+        # a replaced policy is scored too, on the same episodes, so a study sees what the choice was worth
+        current = None if kept is None else evaluate(task, holder["current"](), cell.eval_episodes, seed=10_000).fitness
+        done = time.perf_counter()
+        result.marks.append(Mark(steps, ev.fitness, ev.mean_length, t - clock["t0"] - clock["eval"], held, kept,
+                                 current))
         clock["eval"] += done - t
 
     def on_step(n: int) -> None:
@@ -158,11 +163,13 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
         result.skill_r2, result.start_used = float(tuner.fit.r2), tuner.start
         holder["policy"] = tuner.returned_policy  # with keep_best_window: what a child ending here returns
         holder["kept_from"] = lambda: getattr(tuner.keeper and tuner.keeper.choice(), "env_steps", None)
+        holder["current"] = tuner.policy
         if 0 in marks:
             score(0)
         metrics = tuner.train(budget, on_step).metrics
         result.held_episodes, result.episodes = int(metrics["held_episodes"]), len(metrics["episodes"])
         result.pose_probes = metrics["pose_probes"] or None
+        result.keep_best = metrics.get("keep_best")
     if progress_queue is not None and clock["steps"] > clock["reported"]:
         progress_queue.put(clock["steps"] - clock["reported"])
     return result.to_json()

@@ -3,6 +3,7 @@ followed them; an earlier copy is returned only when it scored strictly above th
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import pytest
@@ -10,7 +11,8 @@ import torch
 
 from forge.adapt import AdaptConfig
 from forge.adapt.finetune import SFFineTuner
-from forge.adapt.keep_best import KeepBest
+from forge.adapt.policy import skill_policy
+from forge.adapt.keep_best import KeepBest, ProbingKeepBest
 from forge.adapt.reward_env import CandidateReward
 from forge.errors import ConfigError
 from forge.rewards import RewardProgram
@@ -53,6 +55,46 @@ def test_a_window_longer_than_the_run_compares_nothing():
     assert keeper.scores == [] and keeper.choice() is None
     with pytest.raises(ValueError, match="at least one episode"):
         KeepBest(0, lambda: None)
+
+
+def test_probes_copy_the_networks_only_at_their_own_episodes():
+    now = {"steps": 0}
+    keeper = ProbingKeepBest(2, 140, lambda: f"networks@{now['steps']}")
+    probing = []
+    # episodes of 50 steps: probes begin at 0 and at the first episode start at or after 140, 280, ...
+    for episode, value in enumerate([4.0, 2.0, 9.0, 9.0, 1.0, 5.0, 9.0, 0.0]):
+        now["steps"] = episode * EPISODE
+        keeper.episode_started(now["steps"])
+        probing.append(None if keeper.probing is None else keeper.probing.state)
+        keeper.episode_ended(value)
+    assert probing == ["networks@0", "networks@0", None, "networks@150", "networks@150", None,
+                       "networks@300", "networks@300"]
+    assert keeper.scores == [{"env_steps": 0, "score": 3.0}, {"env_steps": 150, "score": 5.0},
+                             {"env_steps": 300, "score": 4.5}]
+    kept = keeper.choice()
+    assert kept is not None and kept.state == "networks@150"
+    assert keeper.summary(kept)["probe_every"] == 140 and keeper.summary(kept)["last_score"] == 4.5
+    with pytest.raises(ValueError, match="at least one env step apart"):
+        ProbingKeepBest(1, 0, lambda: None)
+    with pytest.raises(ValueError, match="0 \\(whole episodes\\) or more"):
+        ProbingKeepBest(1, 10, lambda: None, steps=-1)
+
+
+def test_a_probe_part_scores_its_copy_and_the_best_probed_copy_is_returned_even_when_newest():
+    keeper = ProbingKeepBest(1, 100, lambda: "copy", steps=30)
+    keeper.episode_started(0)
+    assert keeper.acting and not keeper.part_done(29) and keeper.part_done(30)
+    keeper.probe_part_ended(2.0)  # the loop scores the first 30 steps, then acts with noise
+    assert not keeper.acting and not keeper.part_done(30) and keeper.probing is None
+    keeper.episode_ended(9.0)  # the rest of the episode is not the probe's
+    keeper.episode_started(50)
+    assert not keeper.acting
+    keeper.episode_ended(9.0)
+    keeper.episode_started(100)
+    keeper.episode_ended(2.0)  # an episode shorter than the probe part: the whole episode scores it
+    assert keeper.scores == [{"env_steps": 0, "score": 2.0}, {"env_steps": 100, "score": 2.0}]
+    assert keeper.choice().env_steps == 100  # equal scores: the newest, which trained longer
+    assert keeper.summary(keeper.choice())["probe_steps"] == 30
 
 
 def _short_cheetah(scripted: list[float]):
@@ -129,3 +171,75 @@ def test_a_middle_copy_carries_the_skill_refitted_before_its_episode(tiny_prior)
 def test_the_window_is_checked():
     with pytest.raises(ConfigError, match="adapt.keep_best_window must be 0 or more"):
         AdaptConfig(keep_best_window=-1)
+
+
+def _record_actions(tuner: SFFineTuner) -> list:
+    """Every action the tuner will send to its env, in order."""
+    actions = []
+    make_env = tuner.task.make_env
+
+    def recording_env(*args, **kwargs):
+        env = make_env(*args, **kwargs)
+        step = env.step
+
+        def logged(action):
+            actions.append(action.copy())
+            return step(action)
+
+        env.step = logged
+        return env
+
+    tuner.task = dataclasses.replace(tuner.task, make_env=recording_env)
+    return actions
+
+
+def _replay(policy, actions) -> list[bool]:
+    """Whether each action is what ``policy`` does in the state the recorded actions led to."""
+    env = make_cheetah_env(max_episode_steps=EPISODE)
+    obs, _ = env.reset(seed=0)
+    same = []
+    for action in actions:
+        same.append(bool((action == policy(obs)).all()))
+        obs, *_ = env.step(action)
+    return same
+
+
+def test_a_probe_part_acts_deterministically_then_hands_over_to_noise(tiny_prior):
+    torch.set_num_threads(1)
+    # fitness is read at each probe part's end and at every episode's end, in that order
+    tuner = _tuner(tiny_prior, _short_cheetah([1.0, 7.0, 7.0, 3.0, 7.0, 7.0]), keep_best_window=1,
+                   keep_best_probe_every=2 * EPISODE, keep_best_probe_steps=20)
+    start_policy = skill_policy(copy.deepcopy(tuner.actor), tuner.fit.z_hat.clone(), tuner.task)
+    actions = _record_actions(tuner)
+    out = tuner.train(4 * EPISODE)
+    assert [(s["env_steps"], s["score"]) for s in out.metrics["keep_best"]["scores"]] == [(0, 1.0), (100, 3.0)]
+    assert out.metrics["keep_best"]["kept_from_env_steps"] == 100
+    same = _replay(start_policy, actions[:EPISODE])
+    assert all(same[:20]) and not any(same[20:])
+
+
+def test_probe_episodes_act_with_the_frozen_copy_and_no_noise(tiny_prior):
+    torch.set_num_threads(1)
+    tuner = _tuner(tiny_prior, _short_cheetah([1.0, 3.0, 2.0, 0.0, 0.0]), keep_best_window=1,
+                   keep_best_probe_every=2 * EPISODE, refit_every=EPISODE)
+    start_policy = skill_policy(copy.deepcopy(tuner.actor), tuner.fit.z_hat.clone(), tuner.task)
+    env_actions = _record_actions(tuner)
+    out = tuner.train(5 * EPISODE)
+    keep = out.metrics["keep_best"]
+    # probes at 0 (the start), then from the first episode at or after 100 and 200: one episode each
+    assert [s["env_steps"] for s in keep["scores"]] == [0, 100, 200] and keep["probe_every"] == 2 * EPISODE
+    assert [s["score"] for s in keep["scores"]] == [1.0, 2.0, 0.0]
+    assert keep["kept_from_env_steps"] == 100  # scored 2.0, above the newest probe's 0.0
+    # the first episode is the starting policy, step for step, without exploration noise
+    assert all(_replay(start_policy, env_actions[:EPISODE]))
+    # the noisy episode between the probes does not act deterministically
+    assert any(not (a == b).all() for a, b in zip(env_actions[EPISODE:2 * EPISODE], env_actions[:EPISODE]))
+
+
+def test_probing_needs_a_window_and_excludes_pose_probes():
+    with pytest.raises(ConfigError, match="needs adapt.keep_best_window"):
+        AdaptConfig(keep_best_probe_every=100)
+    with pytest.raises(ConfigError, match="set one of them"):
+        AdaptConfig(keep_best_probe_every=100, keep_best_window=1, pose_probe_every=100)
+    with pytest.raises(ConfigError, match="adapt.keep_best_probe_every must be 0 or more"):
+        AdaptConfig(keep_best_probe_every=-1, keep_best_window=1)

@@ -75,3 +75,21 @@ def test_a_task_file_task_trains_from_scratch_on_its_own_reward_file(lc, start):
     assert result["key"] == cell.key() and [m["env_steps"] for m in result["marks"]] == [budget]
     mark = result["marks"][0]
     assert abs(mark["fitness"]) < 5.0 and 1 <= mark["mean_length"] <= 1000  # metres in one short episode
+
+
+def test_a_mark_that_returns_an_earlier_copy_scores_the_replaced_networks_too(lc, tiny_prior, tmp_path,
+                                                                             monkeypatch):
+    """With keep-best, a mark scores the copy a child ending there returns, and beside it the current
+    networks it replaced: here the keeper is made to return the starting copy."""
+    from forge.adapt.keep_best import KeepBest
+
+    monkeypatch.setattr(KeepBest, "choice", lambda self: self._pending[0] if self._pending else None)
+    tiny_prior.save(tmp_path / "prior")
+    cell = lc.Cell("forward_velocity", "prior", 0, str(tmp_path / "prior"), (0, 300), 1,
+                   (("keep_best_window", 1), ("relabel_size", 500)))
+    result = json.loads(lc.run_cell(cell))
+    start, end = result["marks"]
+    assert start["kept_from"] is None and start["current_fitness"] is None and end["kept_from"] == 0
+    assert end["fitness"] == start["fitness"]  # the starting policy, scored on the same episodes
+    assert end["current_fitness"] != end["fitness"]  # 300 updated steps later the current networks differ
+    assert result["keep_best"]["window"] == 1 and result["keep_best"]["scores"] == []

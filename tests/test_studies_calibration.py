@@ -43,6 +43,8 @@ def _spec(**changes) -> CalibrationSpec:
 
 def test_candidates_parse_by_name_or_by_settings():
     assert parse_candidate("keep-start") == DEFAULT_CANDIDATES[2]
+    for candidate in DEFAULT_CANDIDATES:  # every default is a valid setting of the cpu preset
+        AdaptConfig.from_preset("cpu", **candidate.overrides())
     assert parse_candidate("mine:lr=1e-4,actor_delay=2") == Candidate("mine", (("lr", 1e-4), ("actor_delay", 2)))
     with pytest.raises(ConfigError, match="unknown candidate 'fast'"):
         parse_candidate("fast")

@@ -86,6 +86,15 @@ class AdaptConfig:
     k training episodes from there on (collected anyway, with exploration noise: no extra env step),
     and returns an earlier copy when it scored strictly above the last complete window
     (``forge.adapt.keep_best``; docs/adapt.md, "Keeping the best networks")."""
+    keep_best_probe_every: int = 0
+    """FORGE learner, with ``keep_best_window = k``: 0 scores copies by noisy training episodes as above.
+    P >= 1 copies the networks only at the start and then every P env steps, and scores each copy by
+    the next k training episodes, acted by that frozen copy without noise (the policy evaluation runs);
+    the best-scored copy is returned. Those episodes are in the budget and train the learner like any
+    other. Not with ``pose_probe_every``."""
+    keep_best_probe_steps: int = 0
+    """With ``keep_best_probe_every``: a probe acts for the first this many steps of its episode (their
+    fitness scores it), then the episode goes on with noise. 0: the whole episode."""
     # SB3 SAC baselines (REvolve-auto, inherit-only)
     sac_lr: float = 3e-4
     """SB3 SAC learning rate."""
@@ -125,6 +134,16 @@ class AdaptConfig:
         require(self.hold_range > 0, "adapt.hold_range", "be positive", self.hold_range)
         require(self.pose_probe_every >= 0, "adapt.pose_probe_every", "be 0 or more", self.pose_probe_every)
         require(self.keep_best_window >= 0, "adapt.keep_best_window", "be 0 or more", self.keep_best_window)
+        require(self.keep_best_probe_every >= 0, "adapt.keep_best_probe_every", "be 0 or more",
+                self.keep_best_probe_every)
+        require(self.keep_best_probe_steps >= 0, "adapt.keep_best_probe_steps", "be 0 or more",
+                self.keep_best_probe_steps)
+        if self.keep_best_probe_every and not self.keep_best_window:
+            raise ConfigError("adapt.keep_best_probe_every needs adapt.keep_best_window >= 1 (the number of "
+                              "deterministic episodes that score each copy)")
+        if self.keep_best_probe_every and self.pose_probe_every:
+            raise ConfigError("adapt.keep_best_probe_every and adapt.pose_probe_every both take over training "
+                              "episodes with the deterministic policy; set one of them")
         require(self.actor_warmup >= 0, "adapt.actor_warmup", "be 0 or more", self.actor_warmup)
         require(self.actor_anchor >= 0, "adapt.actor_anchor", "be 0 or more", self.actor_anchor)
         for name in ("noise_std", "noise_clip", "ridge", "sac_learning_starts"):

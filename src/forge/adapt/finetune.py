@@ -24,7 +24,7 @@ import torch
 
 from forge.adapt.checkpoint import Checkpoint
 from forge.adapt.config import AdaptConfig
-from forge.adapt.keep_best import KeepBest
+from forge.adapt.keep_best import KeepBest, ProbingKeepBest, Snapshot
 from forge.adapt.reward_env import CandidateReward
 from forge.adapt.sf_checkpoint import SF_KIND, ActionScale, load_sf_weights, network_shapes
 from forge.adapt.skill import SkillFit, fit_skill, refit_skill
@@ -293,6 +293,15 @@ class SFFineTuner:
         return holds_pose(online.next_obs.index_select(0, rows).cpu().numpy(), self.pose_scale(), window,
                           self.cfg.hold_range)
 
+    def _make_keeper(self) -> KeepBest | None:
+        cfg = self.cfg
+        if not cfg.keep_best_window:
+            return None
+        if cfg.keep_best_probe_every:
+            return ProbingKeepBest(cfg.keep_best_window, cfg.keep_best_probe_every, self.networks_state,
+                                   cfg.keep_best_probe_steps)
+        return KeepBest(cfg.keep_best_window, self.networks_state)
+
     def networks_state(self) -> tuple[dict, dict, SkillFit]:
         """A copy of what the returned policy and checkpoint are made of (the actor, psi and the skill)."""
         def copy_of(module: torch.nn.Module) -> dict:
@@ -326,18 +335,24 @@ class SFFineTuner:
         obs = torch.as_tensor(obs_np, dtype=torch.float32, device=device)
         ep_return, ep_len, last_fit = 0.0, 0, 0
         probe = PoseProbe(cfg.pose_probe_every, cfg.hold_window)
-        keeper = self.keeper = KeepBest(cfg.keep_best_window, self.networks_state) if cfg.keep_best_window else None
+        keeper = self.keeper = self._make_keeper()
+        prober = _ProbeActor(self.actor) if isinstance(keeper, ProbingKeepBest) else None
         signals: list[dict[str, np.ndarray]] = []  # this episode's fitness signals (only with a keeper)
         if keeper is not None:
             keeper.episode_started(0)
         start = window_start = time.perf_counter()
         for step in range(1, budget + 1):
-            a = self.act(obs, noise=not probe.active)
+            if prober is not None and keeper.acting:
+                a = prober.act(obs, keeper.probing)
+            else:
+                a = self.act(obs, noise=not probe.active)
             env_action = scale.to_env(a.cpu().numpy())
             next_np, env_r, terminated, truncated, info = env.step(env_action)
             r, _ = self.reward.step_reward(env, next_np, env_action, info)
             if keeper is not None:
                 signals.append(task.read_signals(env, next_np, env_action, dict(info, env_reward=float(env_r))))
+                if prober is not None and keeper.part_done(ep_len + 1) and not (terminated or truncated):
+                    keeper.probe_part_ended(task.fitness(stack_steps(signals)))  # noise from here on
             next_obs = torch.as_tensor(next_np, dtype=torch.float32, device=device)
             with torch.no_grad():
                 phi_next = self.prior.features(next_obs[None])[0]
@@ -399,6 +414,25 @@ class SFFineTuner:
         if keeper is not None:
             metrics["keep_best"] = keeper.summary(kept)
         return FineTuneResult(actor=self.actor, sf=self.sf, fit=self.fit, metrics=metrics)
+
+
+class _ProbeActor:
+    """Acts with a snapshot's actor and skill, without noise, while a keep-best probe runs.
+
+    One spare actor is loaded once per snapshot, so probing costs a state-dict copy per probe and
+    the learner's own actor keeps training underneath."""
+
+    def __init__(self, actor: torch.nn.Module):
+        self.actor = copy.deepcopy(actor).requires_grad_(False)
+        self.loaded: Snapshot | None = None
+
+    def act(self, obs: torch.Tensor, snapshot: Snapshot) -> torch.Tensor:
+        actor_state, _, fit = snapshot.state
+        if self.loaded is not snapshot:
+            self.actor.load_state_dict(actor_state)
+            self.loaded = snapshot
+        with torch.no_grad():
+            return self.actor(obs[None], fit.z_hat[None])[0]
 
 
 class PoseProbe:

@@ -11,6 +11,13 @@ The networks are copied at the start of every training episode. With ``window = 
 at the start of episode i is scored by the mean fitness of episodes i .. i + k - 1 (the episodes it
 and the next few updates collected, with exploration noise). At the end the last complete window
 stands for the final networks: an earlier copy is returned only when its score is strictly higher.
+
+Noisy training episodes do not always rank the deterministic policy that evaluation runs (on Ant the
+copies they chose walked far with noise and little without). :class:`ProbingKeepBest` scores copies
+with the copy itself instead: every ``every`` env steps the next ``k`` training episodes are acted by a
+frozen copy of the networks, deterministically, and their mean fitness is that copy's score. Those
+episodes are part of the budget (their transitions train the learner like any other), so probing
+costs no extra env step either; what it costs is the exploration noise of those episodes.
 """
 
 from __future__ import annotations
@@ -58,8 +65,9 @@ class KeepBest:
         self._fitness.append(float(fitness))
         if len(self._fitness) < self.window:
             return
-        snapshot = self._pending.popleft()
-        score = float(np.mean(self._fitness))
+        self._scored(self._pending.popleft(), float(np.mean(self._fitness)))
+
+    def _scored(self, snapshot: Snapshot, score: float) -> None:
         self.scores.append({"env_steps": snapshot.env_steps, "score": score})
         self.last, self.last_score = snapshot, score
         if score > self.best_score:
@@ -83,3 +91,61 @@ class KeepBest:
             "kept_score": None if kept is None else self.best_score,
             "last_score": None if self.last is None else self.last_score,
         }
+
+
+class ProbingKeepBest(KeepBest):
+    """Scores copies by deterministic episodes of the copy itself, one copy every ``every`` env steps.
+
+    A probe begins with the first training episode that starts at or after 0, ``every``, 2 ``every``, ...
+    env steps, so the starting networks are probed first. While :attr:`acting` is set the caller acts
+    with the :attr:`probing` snapshot's networks and no noise, for the first ``steps`` steps of each of
+    ``window`` episodes (``steps = 0``: whole episodes); the mean fitness of those parts scores the copy.
+    Every copy returned is one that was probed: :meth:`choice` is the best score so far (the newest of
+    equal ones), since the networks trained after the newest probe were never seen deterministically.
+    """
+
+    def __init__(self, window: int, every: int, copy_state: Callable[[], Any], steps: int = 0):
+        super().__init__(window, copy_state)
+        if every < 1:
+            raise ValueError(f"probes must be at least one env step apart, got {every}")
+        if steps < 0:
+            raise ValueError(f"a probe's steps must be 0 (whole episodes) or more, got {steps}")
+        self.every, self.steps = int(every), int(steps)
+        self.next_at = 0
+        self.probing: Snapshot | None = None  # the copy being scored, over its ``window`` episodes
+        self.acting = False  # whether the current episode is still in its probe part
+        self._probe_fitness: list[float] = []
+
+    def episode_started(self, env_steps: int) -> None:
+        if self.probing is None and env_steps >= self.next_at:
+            self.probing = Snapshot(int(env_steps), self.copy_state())
+            self._probe_fitness = []
+            while self.next_at <= env_steps:
+                self.next_at += self.every
+        self.acting = self.probing is not None
+
+    def part_done(self, episode_steps: int) -> bool:
+        """Whether the probe part of the current episode has run its ``steps`` (the caller then scores it
+        with :meth:`probe_part_ended` and goes on with noise)."""
+        return self.acting and self.steps > 0 and episode_steps >= self.steps
+
+    def probe_part_ended(self, fitness: float) -> None:
+        self.acting = False
+        self._probe_fitness.append(float(fitness))
+        if len(self._probe_fitness) == self.window:
+            snapshot, self.probing = self.probing, None
+            score = float(np.mean(self._probe_fitness))
+            self.scores.append({"env_steps": snapshot.env_steps, "score": score})
+            self.last, self.last_score = snapshot, score
+            if score >= self.best_score:  # the newest of equal scores: it trained longer
+                self.best, self.best_score = snapshot, score
+
+    def episode_ended(self, fitness: float) -> None:
+        if self.acting:  # the episode ended inside its probe part: the whole episode scores it
+            self.probe_part_ended(fitness)
+
+    def choice(self) -> Snapshot | None:
+        return self.best
+
+    def summary(self, kept: Snapshot | None) -> dict[str, Any]:
+        return dict(super().summary(kept), probe_every=self.every, probe_steps=self.steps)

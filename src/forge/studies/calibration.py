@@ -56,6 +56,8 @@ DEFAULT_CANDIDATES: tuple[Candidate, ...] = (
     Candidate("slower-actor", (("lr", 3e-4), ("actor_delay", 2), ("batch_size", 256))),
     # what kept Ant's zero-shot walk on two priors (RESULTS, "Ant-v5 again")
     Candidate("keep-start", (("refit_every", 1_000_000), ("actor_anchor", 4.0))),
+    # what met the 10K target on both Walker2d priors and on one Ant prior (RESULTS, "Probing copies deterministically")
+    Candidate("probe-best", (("keep_best_window", 1), ("keep_best_probe_every", 1000), ("keep_best_probe_steps", 250))),
 )
 """The settings that did best on some body of the measured suite; ``--candidate`` adds or replaces."""
 
