@@ -1,10 +1,12 @@
 """Keeping the best networks: episode-start copies scored by the fitness of the training episodes that
-followed them; an earlier copy is returned only when it scored strictly above the last window."""
+followed them (an earlier copy is returned only when it scored strictly above the last window), or by
+deterministic probes of the copies themselves (the best probed copy is returned)."""
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+from typing import Any, Callable
 
 import pytest
 import torch
@@ -173,24 +175,35 @@ def test_the_window_is_checked():
         AdaptConfig(keep_best_window=-1)
 
 
-def _record_actions(tuner: SFFineTuner) -> list:
-    """Every action the tuner will send to its env, in order."""
-    actions = []
+def _log_env_calls(tuner: SFFineTuner, method: str, record: Callable[[tuple, Any], Any]) -> list:
+    """What ``record(args, result)`` makes of every call of the tuner's env ``method``, in order."""
+    log = []
     make_env = tuner.task.make_env
 
     def recording_env(*args, **kwargs):
         env = make_env(*args, **kwargs)
-        step = env.step
+        original = getattr(env, method)
 
-        def logged(action):
-            actions.append(action.copy())
-            return step(action)
+        def logged(*a, **kw):
+            result = original(*a, **kw)
+            log.append(record(a, result))
+            return result
 
-        env.step = logged
+        setattr(env, method, logged)
         return env
 
     tuner.task = dataclasses.replace(tuner.task, make_env=recording_env)
-    return actions
+    return log
+
+
+def _record_actions(tuner: SFFineTuner) -> list:
+    """Every action the tuner sends to its env, in order."""
+    return _log_env_calls(tuner, "step", lambda args, result: args[0].copy())
+
+
+def _record_resets(tuner: SFFineTuner) -> list:
+    """The first observation of every reset the tuner's env makes, in order."""
+    return _log_env_calls(tuner, "reset", lambda args, result: result[0].copy())
 
 
 def _replay(policy, actions) -> list[bool]:
@@ -236,10 +249,32 @@ def test_probe_episodes_act_with_the_frozen_copy_and_no_noise(tiny_prior):
     assert any(not (a == b).all() for a, b in zip(env_actions[EPISODE:2 * EPISODE], env_actions[:EPISODE]))
 
 
+@pytest.mark.parametrize("same_starts", [False, True])
+def test_same_start_probes_restart_from_the_first_probe_state_and_leave_the_training_starts_alone(
+        tiny_prior, same_starts):
+    torch.set_num_threads(1)
+    tuner = _tuner(tiny_prior, _short_cheetah([0.0] * 4), keep_best_window=1, keep_best_probe_every=2 * EPISODE,
+                   keep_best_probe_same_starts=same_starts)
+    starts = _record_resets(tuner)
+    tuner.train(4 * EPISODE)
+    assert not any((starts[0] == s).all() for s in starts[1:3])  # episodes 1 and 2 begin elsewhere
+    if not same_starts:  # probes at episodes 0 and 2, each from its own start (one reset after the last)
+        assert len(starts) == 5
+    else:  # episode 2, the second copy's probe, is restarted where the first copy's began ...
+        assert len(starts) == 6 and (starts[3] == starts[0]).all()
+        # ... and episode 3 begins where it would have without the restart
+        plain = _tuner(tiny_prior, _short_cheetah([0.0] * 4), keep_best_window=1, keep_best_probe_every=2 * EPISODE)
+        plain_starts = _record_resets(plain)
+        plain.train(4 * EPISODE)
+        assert (starts[4] == plain_starts[3]).all() and (starts[2] == plain_starts[2]).all()
+
+
 def test_probing_needs_a_window_and_excludes_pose_probes():
     with pytest.raises(ConfigError, match="needs adapt.keep_best_window"):
         AdaptConfig(keep_best_probe_every=100)
     with pytest.raises(ConfigError, match="set one of them"):
         AdaptConfig(keep_best_probe_every=100, keep_best_window=1, pose_probe_every=100)
+    with pytest.raises(ConfigError, match="keep_best_probe_same_starts needs adapt.keep_best_probe_every"):
+        AdaptConfig(keep_best_probe_same_starts=True, keep_best_window=1)
     with pytest.raises(ConfigError, match="adapt.keep_best_probe_every must be 0 or more"):
         AdaptConfig(keep_best_probe_every=-1, keep_best_window=1)

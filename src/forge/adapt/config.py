@@ -95,6 +95,10 @@ class AdaptConfig:
     keep_best_probe_steps: int = 0
     """With ``keep_best_probe_every``: a probe acts for the first this many steps of its episode (their
     fitness scores it), then the episode goes on with noise. 0: the whole episode."""
+    keep_best_probe_same_starts: bool = False
+    """With ``keep_best_probe_every``: the j-th probe episode of every copy starts from the same state
+    (the env reset with the fine-tuning seed + j), so copies are compared on the same starts rather
+    than each on a start of its own; the other episodes' starts follow their own stream as before."""
     # SB3 SAC baselines (REvolve-auto, inherit-only)
     sac_lr: float = 3e-4
     """SB3 SAC learning rate."""
@@ -141,6 +145,9 @@ class AdaptConfig:
         if self.keep_best_probe_every and not self.keep_best_window:
             raise ConfigError("adapt.keep_best_probe_every needs adapt.keep_best_window >= 1 (the number of "
                               "deterministic episodes that score each copy)")
+        if self.keep_best_probe_same_starts and not self.keep_best_probe_every:
+            raise ConfigError("adapt.keep_best_probe_same_starts needs adapt.keep_best_probe_every >= 1 (it sets "
+                              "where the probe episodes start)")
         if self.keep_best_probe_every and self.pose_probe_every:
             raise ConfigError("adapt.keep_best_probe_every and adapt.pose_probe_every both take over training "
                               "episodes with the deterministic policy; set one of them")

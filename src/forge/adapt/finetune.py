@@ -293,6 +293,17 @@ class SFFineTuner:
         return holds_pose(online.next_obs.index_select(0, rows).cpu().numpy(), self.pose_scale(), window,
                           self.cfg.hold_range)
 
+    def _probe_start(self, env: Any, index: int) -> np.ndarray:
+        """Restart the episode just begun from probe start ``index`` (the env reset with seed + index).
+
+        The env's random stream is put back afterwards, so the training episodes between probes start
+        where they would have. The first probe of the first copy needs no restart: the run's first
+        reset already used the seed itself."""
+        stream = env.unwrapped.np_random
+        obs_np, _ = env.reset(seed=self.seed + index)
+        env.unwrapped.np_random = stream
+        return obs_np
+
     def _make_keeper(self) -> KeepBest | None:
         cfg = self.cfg
         if not cfg.keep_best_window:
@@ -382,6 +393,9 @@ class SFFineTuner:
                 fits.append(dict(self.fit.to_dict(), env_steps=step))
             if keeper is not None and ep_len == 0 and step < budget:
                 keeper.episode_started(step)  # after this step's update and refit: what the next episode runs
+                if cfg.keep_best_probe_same_starts and keeper.acting:
+                    obs = torch.as_tensor(self._probe_start(env, keeper.probe_index), dtype=torch.float32,
+                                          device=device)
             if step % 1000 == 0 or step == budget:
                 now = time.perf_counter()
                 curve.append({"env_steps": step, **stats.window(),

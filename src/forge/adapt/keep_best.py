@@ -124,6 +124,11 @@ class ProbingKeepBest(KeepBest):
                 self.next_at += self.every
         self.acting = self.probing is not None
 
+    @property
+    def probe_index(self) -> int:
+        """Which of the ``window`` probe episodes of the current copy the current one is (0 first)."""
+        return len(self._probe_fitness)
+
     def part_done(self, episode_steps: int) -> bool:
         """Whether the probe part of the current episode has run its ``steps`` (the caller then scores it
         with :meth:`probe_part_ended` and goes on with noise)."""
