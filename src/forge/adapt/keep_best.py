@@ -67,10 +67,13 @@ class KeepBest:
             return
         self._scored(self._pending.popleft(), float(np.mean(self._fitness)))
 
+    ties_to_newest = False
+    """Which of equally scored snapshots is the best one: the oldest here."""
+
     def _scored(self, snapshot: Snapshot, score: float) -> None:
         self.scores.append({"env_steps": snapshot.env_steps, "score": score})
         self.last, self.last_score = snapshot, score
-        if score > self.best_score:
+        if score > self.best_score or (self.ties_to_newest and score == self.best_score):
             self.best, self.best_score = snapshot, score
 
     def choice(self) -> Snapshot | None:
@@ -103,6 +106,8 @@ class ProbingKeepBest(KeepBest):
     Every copy returned is one that was probed: :meth:`choice` is the best score so far (the newest of
     equal ones), since the networks trained after the newest probe were never seen deterministically.
     """
+
+    ties_to_newest = True  # of equally scored copies the newest trained longer
 
     def __init__(self, window: int, every: int, copy_state: Callable[[], Any], steps: int = 0):
         super().__init__(window, copy_state)
@@ -139,11 +144,7 @@ class ProbingKeepBest(KeepBest):
         self._probe_fitness.append(float(fitness))
         if len(self._probe_fitness) == self.window:
             snapshot, self.probing = self.probing, None
-            score = float(np.mean(self._probe_fitness))
-            self.scores.append({"env_steps": snapshot.env_steps, "score": score})
-            self.last, self.last_score = snapshot, score
-            if score >= self.best_score:  # the newest of equal scores: it trained longer
-                self.best, self.best_score = snapshot, score
+            self._scored(snapshot, float(np.mean(self._probe_fitness)))
 
     def episode_ended(self, fitness: float) -> None:
         if self.acting:  # the episode ended inside its probe part: the whole episode scores it
