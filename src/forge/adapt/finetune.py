@@ -24,7 +24,8 @@ import torch
 
 from forge.adapt.checkpoint import Checkpoint
 from forge.adapt.config import AdaptConfig
-from forge.adapt.keep_best import KeepBest, ProbingKeepBest, Snapshot
+from forge.adapt.keep_best import KeepBest, ProbingKeepBest
+from forge.adapt.probes import PoseProbe, SnapshotActor
 from forge.adapt.reward_env import CandidateReward
 from forge.adapt.sf_checkpoint import SF_KIND, ActionScale, load_sf_weights, network_shapes
 from forge.adapt.skill import SkillFit, fit_skill, refit_skill
@@ -347,7 +348,7 @@ class SFFineTuner:
         ep_return, ep_len, last_fit = 0.0, 0, 0
         probe = PoseProbe(cfg.pose_probe_every, cfg.hold_window)
         keeper = self.keeper = self._make_keeper()
-        prober = _ProbeActor(self.actor) if isinstance(keeper, ProbingKeepBest) else None
+        prober = SnapshotActor(self.actor) if isinstance(keeper, ProbingKeepBest) else None
         signals: list[dict[str, np.ndarray]] = []  # this episode's fitness signals (only with a keeper)
         if keeper is not None:
             keeper.episode_started(0)
@@ -428,61 +429,6 @@ class SFFineTuner:
         if keeper is not None:
             metrics["keep_best"] = keeper.summary(kept)
         return FineTuneResult(actor=self.actor, sf=self.sf, fit=self.fit, metrics=metrics)
-
-
-class _ProbeActor:
-    """Acts with a snapshot's actor and skill, without noise, while a keep-best probe runs.
-
-    One spare actor is loaded once per snapshot, so probing costs a state-dict copy per probe and
-    the learner's own actor keeps training underneath."""
-
-    def __init__(self, actor: torch.nn.Module):
-        self.actor = copy.deepcopy(actor).requires_grad_(False)
-        self.loaded: Snapshot | None = None
-
-    def act(self, obs: torch.Tensor, snapshot: Snapshot) -> torch.Tensor:
-        actor_state, _, fit = snapshot.state
-        if self.loaded is not snapshot:
-            self.actor.load_state_dict(actor_state)
-            self.loaded = snapshot
-        with torch.no_grad():
-            return self.actor(obs[None], fit.z_hat[None])[0]
-
-
-class PoseProbe:
-    """When the training loop acts with the deterministic policy to look for a held pose.
-
-    A probe begins with the first episode after every ``every`` env steps. It acts deterministically
-    until the episode holds a pose (checked every :attr:`CHECK_EVERY` steps once ``window`` steps are
-    in), then noise resumes from that pose for the rest of the episode; after ``2 * window`` steps
-    without a hold the probe ends the same way. So the states the deterministic policy settles in, and
-    what follows when it is pushed out of them, reach the critic as real transitions with their real
-    rewards, instead of being values it extrapolates to."""
-
-    CHECK_EVERY = 10
-
-    def __init__(self, every: int, window: int):
-        self.every, self.window = int(every), int(window)
-        self.next_at = self.every
-        self.active = False  # the first episode is never a probe: there is nothing learned to probe yet
-        self.records: list[dict[str, int | bool]] = []
-
-    def due_check(self, ep_len: int) -> bool:
-        return ep_len >= self.window and ep_len % self.CHECK_EVERY == 0
-
-    def observe(self, step: int, ep_len: int, held: bool) -> None:
-        if held or ep_len >= 2 * self.window:
-            self.records.append({"env_steps": step, "held": bool(held), "steps": ep_len})
-            self.active = False
-
-    def episode_ended(self, step: int, ep_len: int) -> None:
-        """An episode ended; a probe running in it ends unheld, and the next one may start."""
-        if self.active:
-            self.records.append({"env_steps": step, "held": False, "steps": ep_len})
-        self.active = self.every > 0 and step >= self.next_at
-        if self.active:
-            while self.next_at <= step:
-                self.next_at += self.every
 
 
 def starting_point(config: AdaptConfig, skill_r2: float) -> str:
