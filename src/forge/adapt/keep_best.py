@@ -44,6 +44,9 @@ class KeepBest:
     caller decides what a restore needs. Pure bookkeeping otherwise: no env, no torch.
     """
 
+    ties_to_newest = False
+    """Which of equally scored snapshots is the best one: the oldest here."""
+
     def __init__(self, window: int, copy_state: Callable[[], Any]):
         if window < 1:
             raise ValueError(f"the window must be at least one episode, got {window}")
@@ -66,9 +69,6 @@ class KeepBest:
         if len(self._fitness) < self.window:
             return
         self._scored(self._pending.popleft(), float(np.mean(self._fitness)))
-
-    ties_to_newest = False
-    """Which of equally scored snapshots is the best one: the oldest here."""
 
     def _scored(self, snapshot: Snapshot, score: float) -> None:
         self.scores.append({"env_steps": snapshot.env_steps, "score": score})
