@@ -145,3 +145,32 @@ def test_the_alive_bonus_adds_to_the_novelty_of_every_step_that_does_not_end_in_
     with pytest.raises(ConfigError, match="explore.alive_bonus must be >= 0"):
         PriorConfig().replace(**{"explore.alive_bonus": -1.0})
     assert PriorConfig.from_dict({"seed": 3}).explore.alive_bonus == 0.0  # priors made before it had none
+
+
+def test_task_termination_ends_the_humanoids_upright_exploration_episodes_where_its_locomotion_task_does():
+    from forge.tasks import get_embodiment
+
+    cfg = tiny_config(**{"explore.steps": 400, "explore.seed_steps": 400, "explore.episode_steps": 100,
+                         "explore.hidden_dim": 16, "rnd.hidden": 16, "rnd.out": 8})
+    lengths = {}
+    for on in (0, 1):
+        buf, _ = explore("humanoid", cfg.replace(**{"explore.task_termination": on}), progress=False, device="cpu")
+        upright = buf.episodes()[0::2]  # episode 0, 2, ...: standing starts; 1, 3, ...: lying on its back
+        lengths[on] = [e.length for e in upright]
+        torso = np.asarray(buf.next_observations)[:, 0]
+        if on:  # a fall ends the episode as a termination, where the torso leaves 1-2 m
+            assert all(buf.terminated[e.stop - 1] and not 1.0 <= torso[e.stop - 1] <= 2.0 for e in upright)
+            assert all(((1.0 <= torso[e.start : e.stop - 1]) & (torso[e.start : e.stop - 1] <= 2.0)).all() for e in upright)
+        else:
+            assert not buf.terminated.any()
+        assert all(e.length == 100 for e in buf.episodes()[1::2][:1])  # supine starts never end on height
+    assert max(lengths[1]) < 100 and lengths[0][0] == 100  # random actions topple a standing humanoid fast
+    emb = get_embodiment("humanoid")
+    assert emb.make_task_terminating_explore_env(0).unwrapped._terminate_when_unhealthy
+    assert not emb.make_explore_env(0).unwrapped._terminate_when_unhealthy
+    with pytest.raises(ConfigError, match="explore.task_termination must be 0 or 1"):
+        PriorConfig().replace(**{"explore.task_termination": 2})
+    assert PriorConfig.from_dict({"seed": 3}).explore.task_termination == 0  # priors made before it had none
+    # a body without the variant explores as before: the cheetah never terminates either way
+    cheetah, _ = explore("cheetah", tiny_config(**{"explore.task_termination": 1}), progress=False, device="cpu")
+    assert not cheetah.terminated.any()

@@ -82,6 +82,7 @@ class ExploreConfig:
     novelty_cut_steps: int = 0  # cut an episode once its last N states were all familiar (0: never)
     novelty_cut_frac: float = 0.25  # "familiar": mean novelty of those N below this fraction of the recent mean
     alive_bonus: float = 0.0  # added to the novelty of every step that does not end the episode by termination
+    task_termination: int = 0  # 1: episodes end where the body's tasks end theirs (a humanoid's fall); 0: as the embodiment explores
 
     def __post_init__(self) -> None:
         check_field_types(self, "explore.")
@@ -89,8 +90,9 @@ class ExploreConfig:
             raise ConfigError("explore.steps, explore.seed_steps and explore.episode_steps must be >= 0")
         if self.batch_size < 2 or self.update_every < 1 or self.hidden_dim < 1:
             raise ConfigError("explore.batch_size must be >= 2, explore.update_every and explore.hidden_dim >= 1")
-        if self.truncate_stuck not in (0, 1):
-            raise ConfigError(f"explore.truncate_stuck must be 0 or 1, got {self.truncate_stuck}")
+        for name in ("truncate_stuck", "task_termination"):
+            if getattr(self, name) not in (0, 1):
+                raise ConfigError(f"explore.{name} must be 0 or 1, got {getattr(self, name)}")
         if not 0.0 <= self.restart_prob <= 1.0:
             raise ConfigError(f"explore.restart_prob must lie in [0, 1], got {self.restart_prob}")
         if self.restart_pool < 1 or self.novelty_cut_steps < 0:
@@ -261,7 +263,8 @@ RETIRED_KEYS = frozenset({"extra"})
 BEFORE_KEYS_EXISTED: dict[str, Any] = {"explore.episode_steps": 0, "explore.truncate_stuck": 0,
                                         "phi.bound_targets": 0, "phi.loss": "mse", "explore.restart_prob": 0.0,
                                         "explore.restart_pool": 256, "explore.novelty_cut_steps": 0,
-                                        "explore.novelty_cut_frac": 0.25, "explore.alive_bonus": 0.0}
+                                        "explore.novelty_cut_frac": 0.25, "explore.alive_bonus": 0.0,
+                                        "explore.task_termination": 0}
 """How a prior was made before these settings were recorded (its directory lacks them)."""
 
 

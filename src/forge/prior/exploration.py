@@ -116,10 +116,16 @@ class _Exploration:
 
     # ------------------------------------------------------------------ the loop
 
+    def _make_env(self) -> Callable[[int], Any]:
+        """The embodiment's exploration envs; under ``explore.task_termination`` those that end an
+        episode where the body's tasks do, where the embodiment has such a variant."""
+        ending = self.emb.make_task_terminating_explore_env
+        return ending if self.cfg.explore.task_termination and ending is not None else self.emb.make_explore_env
+
     def run(self, progress: bool, on_episode: Callable[[int, int], None] | None, directory: Path | None,
             checkpoint_every: int) -> None:
         bar = ProgressBar(self.total, "explore", progress)
-        envs = ExploreEnvs(self.emb.make_explore_env)
+        envs = ExploreEnvs(self._make_env())
         if self.cfg.explore.restart_prob > 0:
             probe = envs.get(self.episode)
             self._enable_restarts(probe)

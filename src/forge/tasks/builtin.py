@@ -114,12 +114,17 @@ def _standup_training_bonus(inputs: Mapping[str, np.ndarray]) -> np.ndarray:
     return standup_alive_bonus(np.asarray(inputs["observation"])[..., 0])
 
 
-def make_humanoid_explore_env(episode_index: int) -> gym.Env:
-    """Alternates upright starts (no fall termination, so falls and the floor are explored) with
-    supine starts, so one buffer covers both locomotion and standup states."""
+def make_humanoid_explore_env(episode_index: int, end_on_fall: bool = False) -> gym.Env:
+    """Alternates upright starts with supine starts, so one buffer covers both locomotion and standup
+    states. Upright episodes go on after a fall, so that the floor is explored too, unless
+    ``end_on_fall``: then they end where ``humanoid-locomotion``'s do (torso outside 1-2 m)."""
     if episode_index % 2 == 0:
-        return _make("Humanoid-v4", terminate_when_unhealthy=False)
+        return _make("Humanoid-v4", terminate_when_unhealthy=end_on_fall)
     return _make("HumanoidStandup-v4")
+
+
+def make_humanoid_explore_env_ending_on_fall(episode_index: int) -> gym.Env:
+    return make_humanoid_explore_env(episode_index, end_on_fall=True)
 
 
 def humanoid_locomotion(fitness_horizon: str = "episode") -> TaskSpec:
@@ -295,7 +300,8 @@ BUILTIN_TASKS = {
 }
 
 BUILTIN_EMBODIMENTS = {
-    "humanoid": Embodiment("humanoid", 376, 17, make_humanoid_explore_env, HUMANOID_LAYOUT),
+    "humanoid": Embodiment("humanoid", 376, 17, make_humanoid_explore_env, HUMANOID_LAYOUT,
+                           make_task_terminating_explore_env=make_humanoid_explore_env_ending_on_fall),
     "adroit": Embodiment("adroit", 39, 28, lambda i: make_adroit_door_env(), ADROIT_LAYOUT),
     "cheetah": Embodiment("cheetah", 17, 6, lambda i: make_cheetah_env(), CHEETAH_LAYOUT, explore_stuck=cheetah_upside_down),
 }

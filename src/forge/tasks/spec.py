@@ -119,3 +119,8 @@ class Embodiment:
     """True for an observation exploration cannot usefully go on from (an upside-down cheetah stays
     upside down for the rest of its episode); with the prior setting ``explore.truncate_stuck`` such
     an exploration episode is cut there and a new one starts."""
+    make_task_terminating_explore_env: Callable[[int], gym.Env] | None = None
+    """Like ``make_explore_env``, with the episode ending wherever the body's tasks end theirs (the
+    humanoid's upright starts end when the torso leaves Gymnasium's healthy range, as
+    ``humanoid-locomotion`` does), used under the prior setting ``explore.task_termination=1``. None:
+    ``make_explore_env``'s envs already end as the tasks do, or the body has no such end."""
