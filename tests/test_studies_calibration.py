@@ -43,6 +43,8 @@ def _spec(**changes) -> CalibrationSpec:
 
 def test_candidates_parse_by_name_or_by_settings():
     assert parse_candidate("keep-start") == DEFAULT_CANDIDATES[2]
+    assert parse_candidate("probe-same").overrides() == {**parse_candidate("probe-best").overrides(),
+                                                         "keep_best_probe_same_starts": True}
     for candidate in DEFAULT_CANDIDATES:  # every default is a valid setting of the cpu preset
         AdaptConfig.from_preset("cpu", **candidate.overrides())
     assert parse_candidate("mine:lr=1e-4,actor_delay=2") == Candidate("mine", (("lr", 1e-4), ("actor_delay", 2)))

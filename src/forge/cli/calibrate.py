@@ -24,7 +24,7 @@ def register(app: typer.Typer) -> None:
         candidate: Optional[List[str]] = typer.Option(
             None, "--candidate",
             help="NAME or NAME:key=value,key=value (adapt settings over the preset); repeatable. Default: preset, "
-                 "slower-actor, keep-start, probe-best. The preset itself is always tried first."),
+                 "slower-actor, keep-start, probe-best, probe-same. The preset itself is always tried first."),
         seed: Optional[List[int]] = typer.Option(None, "--seed", help="Fine-tuning seed; repeatable (default 0 1 2)."),
         budget: int = typer.Option(5000, "--budget", help="Env steps per cell: the budget your runs give each child."),
         eval_episodes: Optional[int] = typer.Option(None, "--eval-episodes", help="Evaluation episodes per cell (default: the task's)."),

@@ -58,6 +58,10 @@ DEFAULT_CANDIDATES: tuple[Candidate, ...] = (
     Candidate("keep-start", (("refit_every", 1_000_000), ("actor_anchor", 4.0))),
     # what met the 10K target on both Walker2d priors and on one Ant prior (RESULTS, "Probing copies deterministically")
     Candidate("probe-best", (("keep_best_window", 1), ("keep_best_probe_every", 1000), ("keep_best_probe_steps", 250))),
+    # the same, every copy probed from the same start: met it on both Walker2d priors and both Ant priors
+    # (RESULTS, "Probes from the same starts")
+    Candidate("probe-same", (("keep_best_window", 1), ("keep_best_probe_every", 1000), ("keep_best_probe_steps", 250),
+                             ("keep_best_probe_same_starts", True))),
 )
 """The settings that did best on some body of the measured suite; ``--candidate`` adds or replaces."""
 
