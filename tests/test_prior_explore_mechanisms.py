@@ -163,7 +163,7 @@ def test_task_termination_ends_the_humanoids_upright_exploration_episodes_where_
             assert all(((1.0 <= torso[e.start : e.stop - 1]) & (torso[e.start : e.stop - 1] <= 2.0)).all() for e in upright)
         else:
             assert not buf.terminated.any()
-        assert all(e.length == 100 for e in buf.episodes()[1::2][:1])  # supine starts never end on height
+        assert buf.episodes()[1].length == 100  # a supine start never ends on its height
     assert max(lengths[1]) < 100 and lengths[0][0] == 100  # random actions topple a standing humanoid fast
     emb = get_embodiment("humanoid")
     assert emb.make_task_terminating_explore_env(0).unwrapped._terminate_when_unhealthy
