@@ -50,6 +50,10 @@ class Candidate:
         return ", ".join(f"{k}={v}" for k, v in self.settings) or "the preset as it is"
 
 
+_PROBING = (("keep_best_window", 1), ("keep_best_probe_every", 1000), ("keep_best_probe_steps", 250))
+"""Short deterministic probes of a copy every 1000 env steps (docs/adapt.md, "Scoring copies by their own
+deterministic probes"), shared by the two probing candidates."""
+
 DEFAULT_CANDIDATES: tuple[Candidate, ...] = (
     Candidate("preset"),
     # what did best on Walker2d's priors (RESULTS, "The fine-tuning settings on the alive-bonus priors")
@@ -57,11 +61,10 @@ DEFAULT_CANDIDATES: tuple[Candidate, ...] = (
     # what kept Ant's zero-shot walk on two priors (RESULTS, "Ant-v5 again")
     Candidate("keep-start", (("refit_every", 1_000_000), ("actor_anchor", 4.0))),
     # what met the 10K target on both Walker2d priors and on one Ant prior (RESULTS, "Probing copies deterministically")
-    Candidate("probe-best", (("keep_best_window", 1), ("keep_best_probe_every", 1000), ("keep_best_probe_steps", 250))),
+    Candidate("probe-best", _PROBING),
     # the same, every copy probed from the same start: met it on both Walker2d priors and both Ant priors
     # (RESULTS, "Probes from the same starts")
-    Candidate("probe-same", (("keep_best_window", 1), ("keep_best_probe_every", 1000), ("keep_best_probe_steps", 250),
-                             ("keep_best_probe_same_starts", True))),
+    Candidate("probe-same", _PROBING + (("keep_best_probe_same_starts", True),)),
 )
 """The settings that did best on some body of the measured suite; ``--candidate`` adds or replaces."""
 
