@@ -193,7 +193,7 @@ class SFFineTuner:
         self.n_on = config.batch_size - self.n_off
         self.updates = 0
         self._loss_scale = torch.ones(2, device=device)
-        self.keeper: KeepBest | None = None  # made by train() when ``keep_best_window`` is set
+        self.keeper: KeepBest | ProbingKeepBest | None = None  # made by train() when ``keep_best_window`` is set
 
     # ------------------------------------------------------------------ acting
 
@@ -305,7 +305,7 @@ class SFFineTuner:
         env.unwrapped.np_random = stream
         return obs_np
 
-    def _make_keeper(self) -> KeepBest | None:
+    def _make_keeper(self) -> KeepBest | ProbingKeepBest | None:
         cfg = self.cfg
         if not cfg.keep_best_window:
             return None

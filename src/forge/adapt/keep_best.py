@@ -37,28 +37,53 @@ class Snapshot:
     state: Any  # whatever the fine-tuner needs to restore itself (opaque here)
 
 
-class KeepBest:
-    """Scores episode-start snapshots by the fitness of the episodes that followed them.
+class Scoreboard:
+    """What both keepers share: the copies scored so far, the best and the newest of them, and the
+    summary the metrics record. Subclasses decide which copies are scored and by what.
 
-    ``copy_state`` takes a snapshot of the learner's networks (called at every episode start), so the
-    caller decides what a restore needs. Pure bookkeeping otherwise: no env, no torch.
+    ``copy_state`` takes a snapshot of the learner's networks, so the caller decides what a restore
+    needs. Pure bookkeeping: no env, no torch.
     """
 
     ties_to_newest = False
-    """Which of equally scored snapshots is the best one: the oldest here."""
+    """Which of equally scored snapshots is the best one: the oldest unless a subclass says otherwise."""
 
     def __init__(self, window: int, copy_state: Callable[[], Any]):
         if window < 1:
             raise ValueError(f"the window must be at least one episode, got {window}")
         self.window = int(window)
         self.copy_state = copy_state
-        self._pending: deque[Snapshot] = deque()  # snapshots whose window is not complete yet
-        self._fitness: deque[float] = deque(maxlen=self.window)
         self.best: Snapshot | None = None
         self.best_score = -np.inf
         self.last: Snapshot | None = None
         self.last_score = -np.inf
         self.scores: list[dict[str, float]] = []
+
+    def _scored(self, snapshot: Snapshot, score: float) -> None:
+        self.scores.append({"env_steps": snapshot.env_steps, "score": score})
+        self.last, self.last_score = snapshot, score
+        if score > self.best_score or (self.ties_to_newest and score == self.best_score):
+            self.best, self.best_score = snapshot, score
+
+    def summary(self, kept: Snapshot | None) -> dict[str, Any]:
+        """What the metrics record: every score and which networks were returned."""
+        return {
+            "window": self.window,
+            "scores": list(self.scores),
+            "kept_from_env_steps": None if kept is None else kept.env_steps,
+            "kept_score": None if kept is None else self.best_score,
+            "last_score": None if self.last is None else self.last_score,
+        }
+
+
+class KeepBest(Scoreboard):
+    """Scores episode-start snapshots by the fitness of the episodes that followed them (a copy is
+    taken at every episode start)."""
+
+    def __init__(self, window: int, copy_state: Callable[[], Any]):
+        super().__init__(window, copy_state)
+        self._pending: deque[Snapshot] = deque()  # snapshots whose window is not complete yet
+        self._fitness: deque[float] = deque(maxlen=self.window)
 
     def episode_started(self, env_steps: int) -> None:
         self._pending.append(Snapshot(int(env_steps), self.copy_state()))
@@ -70,12 +95,6 @@ class KeepBest:
             return
         self._scored(self._pending.popleft(), float(np.mean(self._fitness)))
 
-    def _scored(self, snapshot: Snapshot, score: float) -> None:
-        self.scores.append({"env_steps": snapshot.env_steps, "score": score})
-        self.last, self.last_score = snapshot, score
-        if score > self.best_score or (self.ties_to_newest and score == self.best_score):
-            self.best, self.best_score = snapshot, score
-
     def choice(self) -> Snapshot | None:
         """The earlier snapshot to return, or None to keep the final networks.
 
@@ -85,18 +104,8 @@ class KeepBest:
             return None
         return self.best
 
-    def summary(self, kept: Snapshot | None) -> dict[str, Any]:
-        """What the metrics record: every window's score and which networks were returned."""
-        return {
-            "window": self.window,
-            "scores": list(self.scores),
-            "kept_from_env_steps": None if kept is None else kept.env_steps,
-            "kept_score": None if kept is None else self.best_score,
-            "last_score": None if self.last is None else self.last_score,
-        }
 
-
-class ProbingKeepBest(KeepBest):
+class ProbingKeepBest(Scoreboard):
     """Scores copies by deterministic episodes of the copy itself, one copy every ``every`` env steps.
 
     A probe begins with the first training episode that starts at or after 0, ``every``, 2 ``every``, ...
