@@ -278,3 +278,61 @@ def test_probing_needs_a_window_and_excludes_pose_probes():
         AdaptConfig(keep_best_probe_same_starts=True, keep_best_window=1)
     with pytest.raises(ConfigError, match="adapt.keep_best_probe_every must be 0 or more"):
         AdaptConfig(keep_best_probe_every=-1, keep_best_window=1)
+    with pytest.raises(ConfigError, match="keep_best_probe_final needs"):
+        AdaptConfig(keep_best_probe_final=True, keep_best_window=1, keep_best_probe_every=100)
+
+
+def test_the_final_probe_cuts_the_running_episode_and_can_return_the_networks_of_the_end(tiny_prior):
+    torch.set_num_threads(1)
+    # reads: probe part of the start, episode ends at 50 and 100, the episode cut at 110, the final probe
+    tuner = _tuner(tiny_prior, _short_cheetah([1.0, 0.0, 0.0, 0.0, 4.0]), keep_best_window=1,
+                   keep_best_probe_every=1000, keep_best_probe_steps=20, keep_best_probe_final=True)
+    out = tuner.train(130)
+    keep = out.metrics["keep_best"]
+    assert keep["final_probe_at"] == 110  # the budget less one 20-step probe part
+    assert [(s["env_steps"], s["score"]) for s in keep["scores"]] == [(0, 1.0), (110, 4.0)]
+    assert keep["kept_from_env_steps"] == 110
+    assert [e["length"] for e in out.metrics["episodes"]] == [EPISODE, EPISODE, 10]
+    without = _tuner(tiny_prior, _short_cheetah([1.0, 0.0, 0.0]), keep_best_window=1,
+                     keep_best_probe_every=1000, keep_best_probe_steps=20)
+    plain = without.train(130).metrics["keep_best"]
+    assert [s["env_steps"] for s in plain["scores"]] == [0] and "final_probe_at" not in plain
+
+
+def test_the_final_probe_runs_its_parts_back_to_back_from_the_same_starts(tiny_prior):
+    torch.set_num_threads(1)
+    # window 2: the start's parts (episodes 1, 2), the cut at 90, the final parts (91-110 cut, 111-130)
+    reads = [1.0, 0.0, 3.0, 0.0, 5.0, 0.0, 7.0]
+    tuner = _tuner(tiny_prior, _short_cheetah(reads), keep_best_window=2, keep_best_probe_every=1000,
+                   keep_best_probe_steps=20, keep_best_probe_final=True, keep_best_probe_same_starts=True)
+    starts = _record_resets(tuner)
+    out = tuner.train(130)
+    keep = out.metrics["keep_best"]
+    assert [(s["env_steps"], s["score"]) for s in keep["scores"]] == [(0, 2.0), (90, 6.0)]
+    assert [e["length"] for e in out.metrics["episodes"]] == [EPISODE, 40, 20]
+    # resets: the run's own (the first part's start), at 50 and the second part's restart, at the cut,
+    # the final probe's first part restarted there, at 110 and its second part's restart
+    assert len(starts) == 7
+    assert (starts[4] == starts[0]).all() and (starts[6] == starts[2]).all() and not (starts[2] == starts[0]).all()
+
+
+def test_a_final_probe_the_budget_cuts_short_is_scored_by_what_it_ran():
+    now = {"steps": 0}
+    keeper = ProbingKeepBest(2, 1000, lambda: f"networks@{now['steps']}", steps=20, final_at=60)
+    keeper.episode_started(0)
+    keeper.probe_part_ended(1.0)
+    keeper.episode_ended(0.0)
+    keeper.episode_started(50)  # the start's second part is under way at 60: no cut there
+    assert not keeper.final_due(60)
+    keeper.probe_part_ended(3.0)
+    keeper.episode_ended(0.0)
+    now["steps"] = 75
+    keeper.episode_started(75)  # the final probe begins at the next episode start instead
+    assert keeper.acting and keeper.final_started
+    keeper.budget_ended(lambda: 8.0)
+    assert keeper.scores == [{"env_steps": 0, "score": 2.0}, {"env_steps": 75, "score": 8.0}]
+    assert keeper.choice().state == "networks@75"
+    idle = ProbingKeepBest(1, 1000, lambda: None, steps=20)
+    idle.episode_started(0)
+    idle.budget_ended(lambda: 9.0)  # no final probe: a probe cut short scores nothing, as before
+    assert idle.scores == []

@@ -99,6 +99,11 @@ class AdaptConfig:
     """With ``keep_best_probe_every``: the j-th probe episode of every copy starts from the same state
     (the env reset with the fine-tuning seed + j), so copies are compared on the same starts rather
     than each on a start of its own; the other episodes' starts follow their own stream as before."""
+    keep_best_probe_final: bool = False
+    """With ``keep_best_probe_every`` and ``keep_best_probe_steps = L``: the last k * L env steps of the
+    budget probe the networks of that moment (the running training episode is cut for it), so the
+    networks trained after the last scheduled probe can be returned too; without it the newest copy
+    a child can return is the one probed last, up to P env steps before the end."""
     # SB3 SAC baselines (REvolve-auto, inherit-only)
     sac_lr: float = 3e-4
     """SB3 SAC learning rate."""
@@ -148,6 +153,10 @@ class AdaptConfig:
         if self.keep_best_probe_same_starts and not self.keep_best_probe_every:
             raise ConfigError("adapt.keep_best_probe_same_starts needs adapt.keep_best_probe_every >= 1 (it sets "
                               "where the probe episodes start)")
+        if self.keep_best_probe_final and not (self.keep_best_probe_every and self.keep_best_probe_steps):
+            raise ConfigError("adapt.keep_best_probe_final needs adapt.keep_best_probe_every >= 1 and "
+                              "adapt.keep_best_probe_steps >= 1 (the final probe takes the budget's last "
+                              "keep_best_window * keep_best_probe_steps env steps)")
         if self.keep_best_probe_every and self.pose_probe_every:
             raise ConfigError("adapt.keep_best_probe_every and adapt.pose_probe_every both take over training "
                               "episodes with the deterministic policy; set one of them")

@@ -305,13 +305,15 @@ class SFFineTuner:
         env.unwrapped.np_random = stream
         return obs_np
 
-    def _make_keeper(self) -> KeepBest | ProbingKeepBest | None:
+    def _make_keeper(self, budget: int) -> KeepBest | ProbingKeepBest | None:
         cfg = self.cfg
         if not cfg.keep_best_window:
             return None
         if cfg.keep_best_probe_every:
+            final_steps = cfg.keep_best_window * cfg.keep_best_probe_steps
+            final_at = budget - final_steps if cfg.keep_best_probe_final and budget > final_steps else None
             return ProbingKeepBest(cfg.keep_best_window, cfg.keep_best_probe_every, self.networks_state,
-                                   cfg.keep_best_probe_steps)
+                                   cfg.keep_best_probe_steps, final_at=final_at)
         return KeepBest(cfg.keep_best_window, self.networks_state)
 
     def networks_state(self) -> tuple[dict, dict, SkillFit]:
@@ -347,7 +349,7 @@ class SFFineTuner:
         obs = torch.as_tensor(obs_np, dtype=torch.float32, device=device)
         ep_return, ep_len, last_fit = 0.0, 0, 0
         probe = PoseProbe(cfg.pose_probe_every, cfg.hold_window)
-        keeper = self.keeper = self._make_keeper()
+        keeper = self.keeper = self._make_keeper(budget)
         prober = SnapshotActor(self.actor) if isinstance(keeper, ProbingKeepBest) else None
         signals: list[dict[str, np.ndarray]] = []  # this episode's fitness signals (only with a keeper)
         if keeper is not None:
@@ -365,6 +367,9 @@ class SFFineTuner:
                 signals.append(task.read_signals(env, next_np, env_action, dict(info, env_reward=float(env_r))))
                 if prober is not None and keeper.part_done(ep_len + 1) and not (terminated or truncated):
                     keeper.probe_part_ended(task.fitness(stack_steps(signals)))  # noise from here on
+                    truncated = keeper.next_part_now()  # the final probe's parts follow one another
+                if prober is not None and keeper.final_due(step) and not (terminated or truncated):
+                    truncated = True  # cut here: the budget's last steps probe the networks of now
             next_obs = torch.as_tensor(next_np, dtype=torch.float32, device=device)
             with torch.no_grad():
                 phi_next = self.prior.features(next_obs[None])[0]
@@ -406,6 +411,8 @@ class SFFineTuner:
                 progress(1)
         if ep_len:
             self.reward.end_episode()
+            if prober is not None:
+                keeper.budget_ended(lambda: task.fitness(stack_steps(signals)))
         env.close()
         kept = None if keeper is None else keeper.choice()
         if kept is not None:

@@ -118,25 +118,60 @@ class ProbingKeepBest(Scoreboard):
 
     ties_to_newest = True  # of equally scored copies the newest trained longer
 
-    def __init__(self, window: int, every: int, copy_state: Callable[[], Any], steps: int = 0):
+    def __init__(self, window: int, every: int, copy_state: Callable[[], Any], steps: int = 0,
+                 final_at: int | None = None):
         super().__init__(window, copy_state)
         if every < 1:
             raise ValueError(f"probes must be at least one env step apart, got {every}")
         if steps < 0:
             raise ValueError(f"a probe's steps must be 0 (whole episodes) or more, got {steps}")
+        if final_at is not None and (steps < 1 or final_at < 0):
+            raise ValueError(f"a final probe needs probe parts of a fixed length and a start at 0 or later, "
+                             f"got steps={steps}, final_at={final_at}")
         self.every, self.steps = int(every), int(steps)
         self.next_at = 0
+        self.final_at = final_at
+        """The env step at which the last probe begins (the budget less ``window * steps``), or None: only
+        the probes every ``every`` steps. The caller cuts the training episode running then
+        (:meth:`final_due`) so the networks of the budget's end are probed too."""
+        self.final_started = False
         self.probing: Snapshot | None = None  # the copy being scored, over its ``window`` episodes
         self.acting = False  # whether the current episode is still in its probe part
         self._probe_fitness: list[float] = []
 
+    def final_due(self, env_steps: int) -> bool:
+        """Whether the training episode running at ``env_steps`` is to be cut for the final probe: it is
+        the final probe's start and no other probe is under way (one under way delays it to the next
+        episode start, and :meth:`budget_ended` scores what it got)."""
+        return self.final_at is not None and env_steps == self.final_at and self.probing is None
+
     def episode_started(self, env_steps: int) -> None:
-        if self.probing is None and env_steps >= self.next_at:
+        final = self.final_at is not None and not self.final_started and env_steps >= self.final_at
+        if self.probing is None and (env_steps >= self.next_at or final):
             self.probing = Snapshot(int(env_steps), self.copy_state())
             self._probe_fitness = []
+            self.final_started = self.final_started or final
             while self.next_at <= env_steps:
                 self.next_at += self.every
         self.acting = self.probing is not None
+
+    def next_part_now(self) -> bool:
+        """Whether the episode whose probe part just ended is to be cut so the next part begins at once:
+        so for the final probe, whose ``window`` parts must fit in the budget's last steps."""
+        return self.final_started and self.probing is not None
+
+    def budget_ended(self, fitness: Callable[[], float]) -> None:
+        """With a final probe: the budget ran out during a probe (``fitness()`` scores the current
+        episode's probe part so far), and the copy is scored by the parts it ran. Without a final probe,
+        nothing: a probe the budget cuts short scores nothing, as it always has."""
+        if self.final_at is None or self.probing is None:
+            return
+        if self.acting:
+            self.acting = False
+            self._probe_fitness.append(float(fitness()))
+        if self._probe_fitness:
+            snapshot, self.probing = self.probing, None
+            self._scored(snapshot, float(np.mean(self._probe_fitness)))
 
     @property
     def probe_index(self) -> int:
@@ -163,4 +198,7 @@ class ProbingKeepBest(Scoreboard):
         return self.best
 
     def summary(self, kept: Snapshot | None) -> dict[str, Any]:
-        return dict(super().summary(kept), probe_every=self.every, probe_steps=self.steps)
+        out = dict(super().summary(kept), probe_every=self.every, probe_steps=self.steps)
+        if self.final_at is not None:
+            out["final_probe_at"] = self.final_at
+        return out
