@@ -174,3 +174,21 @@ def test_task_termination_ends_the_humanoids_upright_exploration_episodes_where_
     # a body without the variant explores as before: the cheetah never terminates either way
     cheetah, _ = explore("cheetah", tiny_config(**{"explore.task_termination": 1}), progress=False, device="cpu")
     assert not cheetah.terminated.any()
+
+
+def test_a_restart_begins_only_at_a_state_the_same_kind_of_env_made():
+    """The humanoid explores upright (even episodes) and supine (odd): a restart into either must begin
+    at a state of its own kind, since a supine state would end an upright episode at its first step."""
+    cfg = tiny_config(**{"explore.restart_prob": 1.0, "explore.restart_pool": 64, "explore.episode_steps": 50,
+                         "explore.task_termination": 1})
+    buf, summary = explore("humanoid", cfg, progress=False, device="cpu")
+    episodes = buf.episodes()
+    assert summary["restarts"] > 0
+    late = [(i, ep) for i, ep in enumerate(episodes) if ep.start >= cfg.explore.seed_steps]
+    assert {i % 2 for i, _ in late} == {0, 1}  # restarts of both kinds were made
+    for i, ep in late:
+        first = buf.observations[ep.start]
+        found = np.flatnonzero(np.all(buf.next_observations[: ep.start] == first, axis=1))
+        assert len(found), i  # it began at a stored state ...
+        owner = np.searchsorted([e.start for e in episodes], found, side="right") - 1
+        assert set(owner % 2) == {i % 2}, i  # ... that an episode of its own kind made

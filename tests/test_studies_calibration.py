@@ -224,5 +224,6 @@ def test_a_cell_that_keeps_the_best_networks_records_which_it_returned(prior_dir
     rows = run_calibration(prior_dir, spec, REWARD, tmp_path / "calibration").rows
     assert "keep_best" not in rows[0]
     # 100 steps end no 1000-step cheetah episode: no window is complete, the final networks are returned
-    assert rows[1]["keep_best"] == {"window": 1, "kept_from_env_steps": None, "kept_score": None, "last_score": None}
+    assert rows[1]["keep_best"] == {"window": 1, "kept_from_env_steps": None, "kept_score": None, "last_score": None,
+                                    "set_by": "settings"}
     assert rows[1]["fitness"] == rows[0]["fitness"]  # and they are the preset's, step for step

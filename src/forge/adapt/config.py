@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from forge.errors import ConfigError
 from forge.fields import check_field_types, require
+
+if TYPE_CHECKING:
+    from forge.tasks.spec import TaskSpec
 
 
 @dataclass(frozen=True)
@@ -104,6 +107,14 @@ class AdaptConfig:
     budget probe the networks of that moment (the running training episode is cut for it), so the
     networks trained after the last scheduled probe can be returned too; without it the newest copy
     a child can return is the one probed last, up to P env steps before the end."""
+    probe_on_falls: bool = False
+    """FORGE learner, on a task whose episodes can end on a fall (``TaskSpec.ends_on_fall``) and with no
+    keeper set (``keep_best_window``, ``keep_best_probe_every`` and ``pose_probe_every`` all 0): score
+    copies by short deterministic probes from the same starts, :data:`FALL_PROBING`. On such bodies
+    noisy training episodes end wherever the noise trips the body, which ranks neither the networks
+    nor their copies, and fine-tuning can lose a skill the prior already had; on a body that cannot
+    fall a probed quarter of the budget without noise only costs (docs/adapt.md, "The cpu preset on
+    bodies that fall"). The ``cpu`` preset sets it."""
     # SB3 SAC baselines (REvolve-auto, inherit-only)
     sac_lr: float = 3e-4
     """SB3 SAC learning rate."""
@@ -192,6 +203,14 @@ class AdaptConfig:
             raise ConfigError(f"unknown adapt setting(s) {unknown}; known: {sorted(known)}")
         return dataclasses.replace(PRESETS[name], **overrides)
 
+    def for_task(self, task: "TaskSpec") -> "AdaptConfig":
+        """The settings a fine-tuning on ``task`` runs with: these, plus :data:`FALL_PROBING` where
+        ``probe_on_falls`` applies (see there). Anything the user set for the keeper wins."""
+        keeper_set = self.keep_best_window or self.keep_best_probe_every or self.pose_probe_every
+        if not (self.probe_on_falls and task.ends_on_fall) or keeper_set:
+            return self
+        return dataclasses.replace(self, **FALL_PROBING)
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
@@ -204,6 +223,14 @@ class AdaptConfig:
         return cls(**data)
 
 
+FALL_PROBING: dict[str, Any] = {"keep_best_window": 1, "keep_best_probe_every": 1000, "keep_best_probe_steps": 250,
+                                "keep_best_probe_same_starts": True}
+"""The keeper of ``probe_on_falls``: every 1000 env steps a copy of the networks, scored by the fitness of
+the first 250 steps of one deterministic episode from the same start as every other copy's probe; the
+best-scored copy is returned. Chosen across the measured suite (benchmarks/RESULTS.md, "Probes from the
+same starts"): it met the 10K target on both priors of Walker2d and of Ant and was the best setting
+measured on the humanoid, where the preset without it missed on Walker2d and on one Ant prior."""
+
 PRESETS: dict[str, AdaptConfig] = {
     # Measured on a 2-core machine (benchmarks/RESULTS.md, "Making the prior pay"): on a cheetah prior
     # whose exploration covers upright running, pi0/psi0 fine-tuned at lr 1e-3 with half of every
@@ -213,8 +240,9 @@ PRESETS: dict[str, AdaptConfig] = {
     # The actor follows every critic step, on minibatches of 128: per env step that learns more than
     # TD3's delay at batch 256, and per second it costs less; with it every quickstart seed's
     # generation 0 passes 2.5 m/s (RESULTS, "The actor at every step, on minibatches of 128").
+    # On bodies that fall the keeper of FALL_PROBING joins them (the cheetah cannot fall: it never does).
     "cpu": AdaptConfig(lr=1e-3, offline_fraction=0.5, initial_policy="prior", relabel_size=100_000,
-                       batch_size=128, actor_delay=1),
+                       batch_size=128, actor_delay=1, probe_on_falls=True),
     "paper": AdaptConfig(lr=1e-4, batch_size=1024, offline_fraction=0.5),
 }
 

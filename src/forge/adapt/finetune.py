@@ -163,6 +163,9 @@ class SFFineTuner:
         device: str = "cpu",
     ):
         prior = prior.to(device)  # phi must run where the batches live (a worker may get a CPU-loaded prior)
+        resolved = config.for_task(task)  # on a body that falls the cpu preset adds its probing keeper
+        self.keeper_from_preset = resolved is not config
+        config = resolved
         self.prior, self.task, self.reward, self.cfg, self.seed, self.device = prior, task, reward, config, seed, device
         torch.manual_seed(seed)
         env = task.make_env()
@@ -434,7 +437,8 @@ class SFFineTuner:
             "start": self.start,
         }
         if keeper is not None:
-            metrics["keep_best"] = keeper.summary(kept)
+            set_by = "probe_on_falls" if self.keeper_from_preset else "settings"
+            metrics["keep_best"] = dict(keeper.summary(kept), set_by=set_by)
         return FineTuneResult(actor=self.actor, sf=self.sf, fit=self.fit, metrics=metrics)
 
 

@@ -21,7 +21,7 @@ from forge.errors import ForgeError
 from forge.io import atomic_save_npy, atomic_torch_save
 from forge.prior.buffer import EpisodeBuffer
 from forge.prior.config import PriorConfig, changed_settings, exploration_settings, stored_settings
-from forge.prior.explore_envs import ExploreEnvs
+from forge.prior.explore_envs import ExploreEnvs, env_kind
 from forge.prior.physics import PhysicsState, physics_state_of
 from forge.prior.progress import ProgressBar
 from forge.prior.recording import FieldReader, stack_rows, unit_action_scale
@@ -111,6 +111,7 @@ class _Exploration:
         self.wall_s = 0.0
         self.chunks = self.episodes_saved = 0
         self.restarts = self.novelty_cuts = 0
+        self.episode_kinds: list[str] = []  # per episode, which exploration env made it (see env_kind)
         self.physics: PhysicsState | None = None
         self.snapshots: np.ndarray | None = None  # (cap, qpos + qvel) after each step, kept only for restarts
 
@@ -165,8 +166,9 @@ class _Exploration:
         step, recent_reward = self.step, self.recent_reward
         centre, half = unit_action_scale(env.action_space)
         obs, _ = env.reset(seed=config.seed + self.episode)
+        kind = env_kind(env)
         if config.explore.restart_prob > 0 and step >= config.explore.seed_steps and rng.random() < config.explore.restart_prob:
-            obs = self._restart(env, obs, step)
+            obs = self._restart(env, obs, step, kind)
         cut_steps, novelty = config.explore.novelty_cut_steps, []
         rows: list[dict[str, np.ndarray]] = []
         o_list, a_list, n_list, term, trunc = [], [], [], [], []
@@ -221,6 +223,7 @@ class _Exploration:
         self.buf.add_episode(np.stack(o_list), np.stack(a_list), np.stack(n_list), np.asarray(term), np.asarray(trunc),
                              stack_rows(rows, self.reader.shapes), "rnd")
         self.step, self.recent_reward = step, recent_reward
+        self.episode_kinds.append(kind)
         self.episode += 1
 
     # ------------------------------------------------------------------ restarts
@@ -235,12 +238,17 @@ class _Exploration:
         if self.snapshots is None:
             self.snapshots = np.zeros((max(self.total, 1), physics.size), dtype=np.float64)
 
-    def _restart(self, env: Any, obs: np.ndarray, step: int) -> np.ndarray:
+    def _restart(self, env: Any, obs: np.ndarray, step: int, kind: str) -> np.ndarray:
         """Put ``env`` in the most novel of ``explore_restart_pool`` stored states (drawn uniformly among
         the steps so far, less those within :data:`RESTART_MARGIN` steps of a termination: a body
-        already falling would only fall again) and return its observation; ``obs``, the reset's, when no
-        stored state qualifies."""
+        already falling would only fall again, and less those another kind of exploration env made:
+        the humanoid's supine states would end an upright episode at its first step) and return its
+        observation; ``obs``, the reset's, when no stored state qualifies."""
         pool = self.rng.integers(0, step, int(self.cfg.explore.restart_pool))
+        if len(set(self.episode_kinds)) > 1:
+            lengths = np.diff([*self.buf.episode_starts, step])
+            kinds = np.asarray(self.episode_kinds)
+            pool = pool[np.repeat((kinds == kind) | (kinds == ""), lengths)[pool]]  # "": recorded before kinds
         falls = np.flatnonzero(self.nd_t[:step].cpu().numpy() == 0)  # steps that ended in a termination
         next_fall = falls[np.minimum(np.searchsorted(falls, pool), len(falls) - 1)] if len(falls) else None
         if next_fall is not None:
@@ -291,6 +299,7 @@ class _Exploration:
             "config": self.settings(),
             "step": self.step, "episode": self.episode, "chunks": self.chunks, "wall_s": self.wall_s,
             "recent_reward": list(self.recent_reward), "restarts": self.restarts, "novelty_cuts": self.novelty_cuts,
+            "episode_kinds": list(self.episode_kinds),
             "numpy_rng": json.dumps(self.rng.bit_generator.state),
             "torch_rng": torch.get_rng_state(),
             "cuda_rng": torch.cuda.get_rng_state(self.device) if self.device.startswith("cuda") else None,
@@ -348,3 +357,5 @@ class _Exploration:
         self.chunks, self.episodes_saved = int(saved["chunks"]), self.episode
         self.recent_reward = [float(x) for x in saved["recent_reward"]]
         self.restarts, self.novelty_cuts = int(saved.get("restarts", 0)), int(saved.get("novelty_cuts", 0))
+        # a checkpoint from before kinds were recorded: its episodes may be restored into any env, as then
+        self.episode_kinds = [str(k) for k in saved.get("episode_kinds", [""] * self.episode)]

@@ -13,6 +13,12 @@ def _spec_key(env: Any) -> str | None:
     return f"{spec.id}|{sorted((spec.kwargs or {}).items())!r}|{type(env).__name__}"
 
 
+def env_kind(env: Any) -> str:
+    """Which of an embodiment's exploration envs ``env`` is (its registered id and arguments, else its
+    class): stored states may only be restored into an env of the same kind."""
+    return _spec_key(env) or type(getattr(env, "unwrapped", env)).__name__
+
+
 class ExploreEnvs:
     """Reuses exploration envs across episodes when ``make_explore_env`` provably cycles.
 

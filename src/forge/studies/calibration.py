@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
+from forge.adapt.config import FALL_PROBING
 from forge.errors import ConfigError
 from forge.io import atomic_write_json, read_json
 
@@ -50,7 +51,7 @@ class Candidate:
         return ", ".join(f"{k}={v}" for k, v in self.settings) or "the preset as it is"
 
 
-_PROBING = (("keep_best_window", 1), ("keep_best_probe_every", 1000), ("keep_best_probe_steps", 250))
+_PROBING = tuple((k, v) for k, v in FALL_PROBING.items() if k != "keep_best_probe_same_starts")
 """Short deterministic probes of a copy every 1000 env steps (docs/adapt.md, "Scoring copies by their own
 deterministic probes"), shared by the two probing candidates."""
 
@@ -63,8 +64,8 @@ DEFAULT_CANDIDATES: tuple[Candidate, ...] = (
     # what met the 10K target on both Walker2d priors and on one Ant prior (RESULTS, "Probing copies deterministically")
     Candidate("probe-best", _PROBING),
     # the same, every copy probed from the same start: met it on both Walker2d priors and both Ant priors
-    # (RESULTS, "Probes from the same starts")
-    Candidate("probe-same", _PROBING + (("keep_best_probe_same_starts", True),)),
+    # (RESULTS, "Probes from the same starts"); what the cpu preset adds on bodies that fall
+    Candidate("probe-same", tuple(FALL_PROBING.items())),
 )
 """The settings that did best on some body of the measured suite; ``--candidate`` adds or replaces."""
 

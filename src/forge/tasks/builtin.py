@@ -149,6 +149,7 @@ def humanoid_locomotion(fitness_horizon: str = "episode") -> TaskSpec:
         description="Run forward as fast as possible; the episode ends when the torso leaves 1-2 m.",
         data_dir=DATA_ROOT / "humanoid-locomotion",
         options={"fitness_horizon": fitness_horizon},
+        ends_on_fall=True,
     )
 
 
@@ -175,6 +176,7 @@ def humanoid_standup(alive_bonus: bool = True) -> TaskSpec:
         data_dir=DATA_ROOT / "humanoid-standup",
         training_bonus=_standup_training_bonus if alive_bonus else None,
         options={"alive_bonus": alive_bonus},
+        ends_on_fall=True,  # having risen, falling back ends the episode (StandupWrapper)
     )
 
 

@@ -115,12 +115,17 @@ def gym_task(
     data_dir: str | Path | None = None,
     make_kwargs: Mapping[str, Any] | None = None,
     register_now: bool = True,
+    ends_on_fall: bool | None = None,
 ) -> TaskSpec:
     """A task for any Gymnasium env id with a flat Box observation and action.
 
     Reward programs read ``observation`` (after the step) and ``action``. ``signals`` maps signal
     names to ``(env, obs, action, info) -> float`` readers; ``fitness`` gets those stacked per episode.
     With no signals given, the one signal ``env_reward`` (the env's own reward) is recorded.
+    ``ends_on_fall`` says whether the body's own state can end an episode early (``TaskSpec.ends_on_fall``);
+    None reads it from the env: Gymnasium's MuJoCo bodies that can fall (Walker2d, Ant, Hopper,
+    Humanoid) keep their ``terminate_when_unhealthy`` choice, and any other env counts as one that
+    does not end early. Pass it for an env that ends episodes some other way.
     """
     kwargs = dict(make_kwargs or {})
 
@@ -134,6 +139,8 @@ def gym_task(
             raise ForgeError(f"{env_id} must have Box observation and action spaces to be a FORGE task")
         obs_dim, act_dim = int(np.prod(obs_space.shape)), int(np.prod(act_space.shape))
         max_steps = int(probe.spec.max_episode_steps or 1000) if probe.spec else 1000
+        if ends_on_fall is None:
+            ends_on_fall = bool(getattr(probe.unwrapped, "_terminate_when_unhealthy", False))
     finally:
         probe.close()
 
@@ -166,6 +173,7 @@ def gym_task(
         description=description,
         eval_episodes=eval_episodes,
         data_dir=Path(data_dir) if data_dir is not None else None,
+        ends_on_fall=ends_on_fall,
     )
     if register_now:
         emb = None

@@ -61,6 +61,10 @@ class TaskSpec:
     training_bonus: Callable[[Mapping[str, np.ndarray]], np.ndarray] | None = None
     """Optional env-level reward added to every designer reward during training (batched over rows)."""
     options: Mapping[str, Any] = field(default_factory=dict)
+    ends_on_fall: bool = False
+    """Whether an episode can end before ``max_steps`` because of the body's own state (a fall, the
+    torso leaving a healthy range), not only by the time limit. The ``cpu`` fine-tuning preset ranks
+    copies of the networks by deterministic probes on such tasks (``AdaptConfig.probe_on_falls``)."""
 
     @property
     def reward_input_names(self) -> tuple[str, ...]:
@@ -97,6 +101,7 @@ class TaskSpec:
             "reward_input_shapes": {s.name: list(s.shape) for s in self.reward_inputs},
             "fitness": self.fitness_description,
             "eval_episodes": self.eval_episodes,
+            "ends_on_fall": self.ends_on_fall,
         }
 
 
