@@ -26,7 +26,8 @@ def test_quickstart_pretrains_once_then_reuses_the_cached_prior(tmp_path, monkey
 
     calls = []
     monkeypatch.setattr("forge.prior.pretrain", lambda *a, **k: calls.append(a))
-    second = run_quickstart(tmp_path / "run2", settings=dataclasses.replace(TINY, generations=1))
+    # in this process, without a second Ray start: the executor changes no number
+    second = run_quickstart(tmp_path / "run2", settings=dataclasses.replace(TINY, generations=1, executor="serial"))
     assert calls == []  # the cached prior was reused
     # same seed, same run: its one generation is the first run's first
     assert second["best_fitness_per_generation"] == first["best_fitness_per_generation"][:1]

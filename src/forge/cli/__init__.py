@@ -71,7 +71,8 @@ def _global(
 
 @app.command("tasks")
 def tasks_command(as_json: bool = typer.Option(False, "--json", help="Print a JSON list instead of a table.")) -> None:
-    """List every task: env id, dimensions, episode length, embodiment, reward inputs, fitness."""
+    """List every task: env id, dimensions, episode length, embodiment, whether the body can end an
+    episode by falling, reward inputs, fitness."""
     from forge.tasks import list_tasks
 
     summaries = [t.summary() for t in list_tasks()]
@@ -82,13 +83,14 @@ def tasks_command(as_json: bool = typer.Option(False, "--json", help="Print a JS
     # terminal is wide and under it, one paragraph per task, when it is not
     wide = out.width >= 120
     table = Table(title="FORGE tasks", show_lines=wide)
-    for col in ("name", "env id", "obs/act/steps", "embodiment"):
+    for col in ("name", "env id", "obs/act/steps", "embodiment", "falls"):
         table.add_column(col, no_wrap=True)
     if wide:
         table.add_column("reward inputs", overflow="fold", ratio=1)
         table.add_column("fitness", overflow="fold", ratio=1)
     for s in summaries:
-        ids = (s["name"], s["env_id"], f"{s['obs_dim']}/{s['act_dim']}/{s['max_steps']}", s["embodiment"])
+        ids = (s["name"], s["env_id"], f"{s['obs_dim']}/{s['act_dim']}/{s['max_steps']}", s["embodiment"],
+               "yes" if s["ends_on_fall"] else "no")
         table.add_row(*ids, *((", ".join(s["reward_inputs"]), s["fitness"]) if wide else ()))
     out.print(table)
     if not wide:
