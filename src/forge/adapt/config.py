@@ -228,8 +228,9 @@ FALL_PROBING: dict[str, Any] = {"keep_best_window": 1, "keep_best_probe_every": 
 """The keeper of ``probe_on_falls``: every 1000 env steps a copy of the networks, scored by the fitness of
 the first 250 steps of one deterministic episode from the same start as every other copy's probe; the
 best-scored copy is returned. Chosen across the measured suite (benchmarks/RESULTS.md, "Probes from the
-same starts"): it met the 10K target on both priors of Walker2d and of Ant and was the best setting
-measured on the humanoid, where the preset without it missed on Walker2d and on one Ant prior."""
+same starts" and "One preset for the suite"): against SB3 SAC it met the 10K target on both priors of
+Walker2d and of Ant, where the preset without it missed on Walker2d and on one Ant prior, and it was the
+best setting measured on the humanoid."""
 
 PRESETS: dict[str, AdaptConfig] = {
     # Measured on a 2-core machine (benchmarks/RESULTS.md, "Making the prior pay"): on a cheetah prior
