@@ -4,36 +4,20 @@ exactly as they were."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import pytest
 import torch
 
 from forge.adapt import AdaptConfig
 from forge.adapt.config import FALL_PROBING
-from forge.adapt.finetune import SFFineTuner
 from forge.adapt.keep_best import ProbingKeepBest
-from forge.adapt.reward_env import CandidateReward
-from forge.rewards import RewardProgram
 from forge.tasks import get_task, gym_task
-from forge.tasks.builtin import make_cheetah_env
 
-EPISODE = 50
-
-
-def _short_cheetah(ends_on_fall: bool):
-    """cheetah-run cut to 50-step episodes, declared as a body that falls (or not)."""
-    task = get_task("cheetah-run")
-
-    def make_env(render_mode=None, **kwargs):
-        return make_cheetah_env(render_mode, max_episode_steps=EPISODE, **kwargs)
-
-    return dataclasses.replace(task, make_env=make_env, ends_on_fall=ends_on_fall)
+from test_adapt_keep_best import EPISODE, _short_cheetah, _tuner  # 50-step cheetah episodes, the cpu preset
 
 
 def test_on_a_task_that_falls_the_cpu_preset_is_the_preset_with_probes_from_the_same_starts():
     preset = AdaptConfig.from_preset("cpu")
-    falls = preset.for_task(_short_cheetah(True))
+    falls = preset.for_task(_short_cheetah(ends_on_fall=True))
     assert falls == AdaptConfig.from_preset("cpu", **FALL_PROBING)
     assert (falls.keep_best_window, falls.keep_best_probe_every, falls.keep_best_probe_steps) == (1, 1000, 250)
     assert falls.keep_best_probe_same_starts and not falls.keep_best_probe_final
@@ -49,23 +33,17 @@ def test_on_a_task_that_falls_the_cpu_preset_is_the_preset_with_probes_from_the_
 ])
 def test_a_keeper_the_user_sets_or_turning_it_off_wins_over_the_preset(settings):
     config = AdaptConfig.from_preset("cpu", **settings)
-    assert config.for_task(_short_cheetah(True)) is config
+    assert config.for_task(_short_cheetah(ends_on_fall=True)) is config
 
 
 def test_the_paper_preset_and_the_plain_defaults_do_not_probe():
     for config in (AdaptConfig.from_preset("paper"), AdaptConfig()):
-        assert not config.probe_on_falls and config.for_task(_short_cheetah(True)) is config
-
-
-def _tuner(prior, task) -> SFFineTuner:
-    program = RewardProgram.from_source((task.starter_dir / "forward_velocity.py").read_text(), task)
-    return SFFineTuner(prior, task, CandidateReward(task, program), AdaptConfig.from_preset("cpu", relabel_size=2000),
-                       seed=0)
+        assert not config.probe_on_falls and config.for_task(_short_cheetah(ends_on_fall=True)) is config
 
 
 def test_the_fine_tuning_of_a_body_that_falls_probes_its_start_and_says_why(tiny_prior):
     torch.set_num_threads(1)
-    tuner = _tuner(tiny_prior, _short_cheetah(True))
+    tuner = _tuner(tiny_prior, _short_cheetah(ends_on_fall=True))
     assert tuner.cfg.keep_best_probe_same_starts and tuner.keeper_from_preset
     out = tuner.train(2 * EPISODE)
     assert isinstance(tuner.keeper, ProbingKeepBest)
@@ -73,7 +51,7 @@ def test_the_fine_tuning_of_a_body_that_falls_probes_its_start_and_says_why(tiny
     assert keep["set_by"] == "probe_on_falls"
     assert [s["env_steps"] for s in keep["scores"]] == [0]  # the start copy, probed in the first episode
 
-    plain = _tuner(tiny_prior, _short_cheetah(False))
+    plain = _tuner(tiny_prior, _short_cheetah(ends_on_fall=False))
     assert plain.cfg == AdaptConfig.from_preset("cpu", relabel_size=2000) and not plain.keeper_from_preset
     assert "keep_best" not in plain.train(2 * EPISODE).metrics and plain.keeper is None
 

@@ -99,15 +99,18 @@ def test_a_probe_part_scores_its_copy_and_the_best_probed_copy_is_returned_even_
     assert keeper.summary(keeper.choice())["probe_steps"] == 30
 
 
-def _short_cheetah(scripted: list[float]):
-    """cheetah-run cut to 50-step episodes, whose fitness is read from a script, one value per episode."""
+def _short_cheetah(scripted: list[float] | None = None, **fields: Any):
+    """cheetah-run cut to 50-step episodes, whose fitness is read from a script, one value per episode
+    (None: the task's own fitness); ``fields`` replace more of the task (``ends_on_fall=True``)."""
     task = get_task("cheetah-run")
-    values = iter(scripted)
 
     def make_env(render_mode=None, **kwargs):
         return make_cheetah_env(render_mode, max_episode_steps=EPISODE, **kwargs)
 
-    return dataclasses.replace(task, make_env=make_env, episode_fitness=lambda signals: next(values))
+    if scripted is not None:
+        values = iter(scripted)
+        fields["episode_fitness"] = lambda signals: next(values)
+    return dataclasses.replace(task, make_env=make_env, **fields)
 
 
 def _tuner(prior, task, **settings) -> SFFineTuner:
