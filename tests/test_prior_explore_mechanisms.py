@@ -192,3 +192,31 @@ def test_a_restart_begins_only_at_a_state_the_same_kind_of_env_made():
         assert len(found), i  # it began at a stored state ...
         owner = np.searchsorted([e.start for e in episodes], found, side="right") - 1
         assert set(owner % 2) == {i % 2}, i  # ... that an episode of its own kind made
+
+
+def test_a_restart_begins_at_least_restart_margin_steps_before_its_episode_s_fall():
+    """``explore.restart_margin`` keeps restarts away from the steps before a fall, counted within the
+    state's own episode (an episode that was cut, not ended by a fall, is healthy to its last step)."""
+    margin = 15
+    cfg = tiny_config(**{"explore.restart_prob": 1.0, "explore.restart_pool": 64, "explore.episode_steps": 50,
+                         "explore.task_termination": 1, "explore.restart_margin": margin})
+    buf, summary = explore("humanoid", cfg, progress=False, device="cpu")
+    episodes = buf.episodes()
+    starts = np.asarray([e.start for e in episodes])
+    last = np.asarray([e.stop - 1 for e in episodes])
+    fell = buf.terminated[last]
+    assert summary["restarts"] > 0 and fell.any()  # the humanoid falls, so the margin has work to do
+    checked = 0
+    for ep in episodes:
+        if ep.start < cfg.explore.seed_steps:
+            continue
+        found = np.flatnonzero(np.all(buf.next_observations[: ep.start] == buf.observations[ep.start], axis=1))
+        if not len(found):
+            continue  # a reset: no stored state qualified
+        owner = np.searchsorted(starts, found, side="right") - 1
+        assert np.any(~fell[owner] | (last[owner] - found >= margin)), ep.start
+        checked += 1
+    assert checked > 0
+    with pytest.raises(ConfigError, match="explore.restart_margin"):
+        PriorConfig().replace(**{"explore.restart_margin": -1})
+    assert PriorConfig.from_dict({"seed": 3}).explore.restart_margin == 10  # as priors before it were made

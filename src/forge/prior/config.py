@@ -79,6 +79,7 @@ class ExploreConfig:
     truncate_stuck: int = 1  # 1: cut an episode where the embodiment says it is stuck (an upside-down cheetah); 0: never
     restart_prob: float = 0.0  # chance an episode (after seed_steps) starts from a stored state instead of a reset
     restart_pool: int = 256  # stored states drawn for a restart; the most novel one is where the episode starts
+    restart_margin: int = 10  # a restart begins only at a state at least this many steps before a termination
     novelty_cut_steps: int = 0  # cut an episode once its last N states were all familiar (0: never)
     novelty_cut_frac: float = 0.25  # "familiar": mean novelty of those N below this fraction of the recent mean
     alive_bonus: float = 0.0  # added to the novelty of every step that does not end the episode by termination
@@ -95,8 +96,8 @@ class ExploreConfig:
                 raise ConfigError(f"explore.{name} must be 0 or 1, got {getattr(self, name)}")
         if not 0.0 <= self.restart_prob <= 1.0:
             raise ConfigError(f"explore.restart_prob must lie in [0, 1], got {self.restart_prob}")
-        if self.restart_pool < 1 or self.novelty_cut_steps < 0:
-            raise ConfigError("explore.restart_pool must be >= 1 and explore.novelty_cut_steps >= 0")
+        if self.restart_pool < 1 or self.novelty_cut_steps < 0 or self.restart_margin < 0:
+            raise ConfigError("explore.restart_pool must be >= 1, explore.restart_margin and explore.novelty_cut_steps >= 0")
         if self.alive_bonus < 0:
             raise ConfigError(f"explore.alive_bonus must be >= 0, got {self.alive_bonus}")
         if not 0.0 < self.novelty_cut_frac < 1.0:
@@ -264,7 +265,7 @@ BEFORE_KEYS_EXISTED: dict[str, Any] = {"explore.episode_steps": 0, "explore.trun
                                         "phi.bound_targets": 0, "phi.loss": "mse", "explore.restart_prob": 0.0,
                                         "explore.restart_pool": 256, "explore.novelty_cut_steps": 0,
                                         "explore.novelty_cut_frac": 0.25, "explore.alive_bonus": 0.0,
-                                        "explore.task_termination": 0}
+                                        "explore.task_termination": 0, "explore.restart_margin": 10}
 """How a prior was made before these settings were recorded (its directory lacks them)."""
 
 

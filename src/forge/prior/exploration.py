@@ -34,9 +34,6 @@ EXPLORE_STATE = "state.pt"
 """In an exploration checkpoint directory: the learners, generators and counters; written after the
 episode chunks (``chunk-NNNNN/``) it counts, so a chunk it does not count is ignored."""
 
-RESTART_MARGIN = 10
-"""A restart never begins within this many steps before a termination."""
-
 PHYSICS_FILE = "physics_states.npy"
 """In a chunk, with restarts on: the simulator state after each of its steps (where a restart may begin)."""
 
@@ -239,20 +236,22 @@ class _Exploration:
             self.snapshots = np.zeros((max(self.total, 1), physics.size), dtype=np.float64)
 
     def _restart(self, env: Any, obs: np.ndarray, step: int, kind: str) -> np.ndarray:
-        """Put ``env`` in the most novel of ``explore_restart_pool`` stored states (drawn uniformly among
-        the steps so far, less those within :data:`RESTART_MARGIN` steps of a termination: a body
+        """Put ``env`` in the most novel of ``explore.restart_pool`` stored states (drawn uniformly among
+        the steps so far, less those within ``explore.restart_margin`` steps of a termination: a body
         already falling would only fall again, and less those another kind of exploration env made:
         the humanoid's supine states would end an upright episode at its first step) and return its
         observation; ``obs``, the reset's, when no stored state qualifies."""
+        if step == 0:  # nothing stored yet (explore.seed_steps=0)
+            return obs
         pool = self.rng.integers(0, step, int(self.cfg.explore.restart_pool))
+        starts = np.asarray(self.buf.episode_starts)
         if len(set(self.episode_kinds)) > 1:
-            lengths = np.diff([*self.buf.episode_starts, step])
             kinds = np.asarray(self.episode_kinds)
-            pool = pool[np.repeat((kinds == kind) | (kinds == ""), lengths)[pool]]  # "": recorded before kinds
-        falls = np.flatnonzero(self.nd_t[:step].cpu().numpy() == 0)  # steps that ended in a termination
-        next_fall = falls[np.minimum(np.searchsorted(falls, pool), len(falls) - 1)] if len(falls) else None
-        if next_fall is not None:
-            pool = pool[(next_fall < pool) | (next_fall - pool >= RESTART_MARGIN)]
+            pool = pool[np.repeat((kinds == kind) | (kinds == ""), np.diff([*starts, step]))[pool]]  # "": before kinds
+        last = np.append(starts[1:], step) - 1  # each stored episode's last step
+        fell = self.nd_t[torch.as_tensor(last, device=self.device)].cpu().numpy() == 0  # it ended in a termination
+        episode = np.searchsorted(starts, pool, side="right") - 1
+        pool = pool[~fell[episode] | (last[episode] - pool >= self.cfg.explore.restart_margin)]
         if len(pool) == 0:
             return obs
         novelty = self.rnd.reward(self.nxt_t[torch.as_tensor(pool, device=self.device)]).cpu().numpy()
