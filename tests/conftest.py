@@ -3,7 +3,10 @@ loopback LLM server and a finished synthetic run. Builders and test doubles live
 
 from __future__ import annotations
 
+import os
+import shutil
 import signal
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -16,6 +19,33 @@ def pytest_configure(config):
     never raises KeyboardInterrupt; the tests of Ctrl-C need SIGINT as a terminal has it."""
     if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+    _own_ray_directory()
+
+
+_RAY_TMPDIR: str | None = None
+
+
+def _own_ray_directory() -> None:
+    """Under pytest-xdist every worker runs Ray on its own terms. Ray writes the address of the last
+    cluster it started as a head (``ray.cluster_utils.Cluster``, ``ray start``) into its temp directory,
+    and a plain ``ray.init()`` joins that cluster: so each worker keeps its sessions in a directory of its
+    own, or its local Ray instance could attach to the two-node cluster another worker's test has up.
+    And Ray starts its workers niced (15), so a Ray test's tasks would wait behind whatever test the
+    other worker runs: here they compete as equals, as the suite run in one process has them."""
+    global _RAY_TMPDIR
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if not worker:
+        return
+    os.environ.setdefault("RAY_worker_niceness", "0")
+    if "RAY_TMPDIR" not in os.environ:
+        _RAY_TMPDIR = tempfile.mkdtemp(prefix=f"ray-{worker}-", dir="/tmp")  # short: Ray's socket paths are bounded
+        os.environ["RAY_TMPDIR"] = _RAY_TMPDIR
+
+
+def pytest_unconfigure(config):
+    if _RAY_TMPDIR is not None:
+        shutil.rmtree(_RAY_TMPDIR, ignore_errors=True)
+
 
 SHIPPED_PRIOR = Path(forge.__file__).parent / "data" / "priors" / "cheetah-quickstart-v2"
 

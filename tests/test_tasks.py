@@ -181,7 +181,7 @@ def test_task_file_via_cli(tmp_path):
 
     missing = runner.invoke(build_app(), ["--task-file", str(tmp_path / "nope.py"), "tasks"])
     assert missing.exit_code == 2
-    assert "does not exist" in missing.output
+    assert "does not exist" in " ".join(missing.output.split())  # the console wraps after the long path
 
 
 def test_cli_lists_the_four_tasks_with_their_dims():
