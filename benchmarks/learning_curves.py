@@ -7,7 +7,10 @@ checkpoint with the task's deterministic evaluation (its fitness, e.g. mean forw
 or metres travelled for a task that counts the whole horizon). Evaluation time is not counted in
 the wall-clock column; the FORGE starts' time includes relabeling and the skill fit. Results are
 appended to a JSON-lines file one finished cell at a time, so an interrupted study resumes where it
-stopped (finished cells are skipped, a half-done cell is redone).
+stopped (finished cells are skipped, a half-done cell is redone). Each line records the fine-tuning
+settings its cell ran with, as resolved for the task; a resume whose code would run a finished cell
+with other settings (a preset or its rule for bodies that fall changed since) stops and names them,
+instead of putting cells of both into one table.
 
 Usage (what benchmarks/RESULTS.md records):
 
@@ -84,12 +87,67 @@ class CellResult:
     episodes: int | None = None
     pose_probes: list[dict[str, Any]] | None = None  # FORGE starts with pose_probe_every set: each probe
     keep_best: dict[str, Any] | None = None  # FORGE starts with keep_best_window set: every copy's score
+    settings: dict[str, Any] | None = None  # the AdaptConfig the cell ran with, as resolved for its task
 
     def to_json(self) -> str:
         d = {"key": self.cell.key(), "cell": asdict(self.cell), "marks": [asdict(m) for m in self.marks],
              "skill_r2": self.skill_r2, "start_used": self.start_used, "held_episodes": self.held_episodes,
-             "episodes": self.episodes, "pose_probes": self.pose_probes, "keep_best": self.keep_best}
+             "episodes": self.episodes, "pose_probes": self.pose_probes, "keep_best": self.keep_best,
+             "settings": self.settings}
         return json.dumps(d)
+
+
+def cell_config(cell: Cell) -> Any:
+    """The AdaptConfig a cell's learner is given: the ``cpu`` preset with the cell's overrides for the
+    FORGE starts, the plain preset for the from-scratch learners."""
+    from forge.adapt import AdaptConfig
+
+    if cell.start in SCRATCH:
+        return AdaptConfig.from_preset("cpu")
+    return AdaptConfig.from_preset("cpu", **dict(cell.overrides), initial_policy=cell.start)
+
+
+def cell_settings(cell: Cell, task: Any) -> dict[str, Any]:
+    """The settings a cell runs with, as its results line records them: for the FORGE starts resolved for
+    ``task`` as the fine-tuner resolves them (on a task that can fall the preset adds its probing keeper,
+    ``AdaptConfig.for_task``)."""
+    config = cell_config(cell)
+    return settings_of(config if cell.start in SCRATCH else config.for_task(task))
+
+
+def cell_task(cell: Cell) -> Any:
+    from forge.tasks import get_task, load_task_file
+
+    for path in cell.task_files:
+        load_task_file(path)
+    return get_task(cell.task, **dict(cell.task_options))
+
+
+def settings_of(config: Any) -> dict[str, Any]:
+    return json.loads(json.dumps(config.to_dict()))  # as a results line holds them (tuples as lists)
+
+
+def changed_since(rows: list[dict[str, Any]], cells: list[Cell]) -> list[str]:
+    """For each finished row of ``cells`` whose recorded settings differ from what this code would run the
+    cell with, one line naming the cell and the settings that changed. A key holds the cell's own
+    settings (its ``--set`` overrides), not what the code resolves them to, so a change of a preset or of
+    its rule for a task would otherwise put cells made before and after it into one table. Settings a
+    row does not record (added to AdaptConfig since) are not compared."""
+    by_key = {c.key(): c for c in cells}
+    tasks: dict[tuple[Any, ...], Any] = {}
+    out = []
+    for row in rows:
+        cell = by_key.get(row["key"])
+        if cell is None or row.get("settings") is None:
+            continue
+        which = (cell.task, cell.task_files, cell.task_options)
+        if which not in tasks:
+            tasks[which] = cell_task(cell)
+        now = cell_settings(cell, tasks[which])
+        differ = sorted(k for k in row["settings"].keys() & now.keys() if row["settings"][k] != now[k])
+        if differ:
+            out.append(f"{cell.start} seed {cell.seed}: " + ", ".join(f"{k} {row['settings'][k]!r} -> {now[k]!r}" for k in differ))
+    return out
 
 
 def parse_overrides(items: list[str]) -> tuple[tuple[str, Any], ...]:
@@ -107,20 +165,15 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
     """Train one cell and return its result as a JSON line (runs in a worker process)."""
     import torch
 
-    from forge.adapt import AdaptConfig
     from forge.adapt.finetune import SFFineTuner
     from forge.adapt.reward_env import CandidateReward
     from forge.adapt.sac import sac_policy, train_sac
     from forge.prior import SkillPrior
     from forge.rewards import RewardProgram
-    from forge.tasks import evaluate, get_task
-
-    from forge.tasks import load_task_file
+    from forge.tasks import evaluate
 
     torch.set_num_threads(1)
-    for path in cell.task_files:
-        load_task_file(path)
-    task = get_task(cell.task, **dict(cell.task_options))
+    task = cell_task(cell)
     source = Path(cell.reward_file).read_text() if cell.reward_file else (task.starter_dir / f"{cell.reward}.py").read_text()
     reward = CandidateReward(task, RewardProgram.from_source(source, task))
     marks = sorted(set(cell.checkpoints))
@@ -151,15 +204,16 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
             progress_queue.put(clock["steps"] - clock["reported"])
             clock["reported"] = clock["steps"]
 
+    config = cell_config(cell)
     if cell.start in SCRATCH:
-        config = AdaptConfig.from_preset("cpu")
+        result.settings = settings_of(config)
         holder["policy"] = lambda: sac_policy(holder["model"])
         train_sac(task, reward, None, budget, config, cell.seed, "cpu", on_step,
                   on_model=lambda m: holder.__setitem__("model", m), algorithm=cell.start)
     else:
-        config = AdaptConfig.from_preset("cpu", **dict(cell.overrides), initial_policy=cell.start)
         prior = SkillPrior.load(cell.prior)
         tuner = SFFineTuner(prior, task, reward, config, seed=cell.seed)
+        result.settings = settings_of(tuner.cfg)  # as the fine-tuner resolved them for the task
         result.skill_r2, result.start_used = float(tuner.fit.r2), tuner.start
         holder["policy"] = tuner.returned_policy  # with keep_best_window: what a child ending here returns
         holder["kept_from"] = lambda: getattr(tuner.keeper and tuner.keeper.choice(), "env_steps", None)
@@ -281,7 +335,13 @@ def main(argv: list[str] | None = None) -> None:
                                   args.eval_episodes, overrides if fine else (), args.task, reward_file, task_files,
                                   parse_overrides(args.task_options)))
     out = Path(args.out)
-    done = {row["key"] for row in read_results(out)}
+    finished = read_results(out)
+    changed = changed_since(finished, cells)
+    if changed:
+        raise SystemExit(f"{out} holds {len(changed)} finished cell(s) of this study made under other settings than "
+                         "this code runs them with, and new cells would be put beside them in one table:\n  "
+                         + "\n  ".join(changed) + "\npass another --out, or remove those lines to make them again")
+    done = {row["key"] for row in finished}
     todo = [c for c in cells if c.key() not in done]
     print(f"{len(cells) - len(todo)} of {len(cells)} cells already in {out}; running {len(todo)}", file=sys.stderr)
     if todo:

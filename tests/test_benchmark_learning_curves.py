@@ -93,3 +93,46 @@ def test_a_mark_that_returns_an_earlier_copy_scores_the_replaced_networks_too(lc
     assert end["fitness"] == start["fitness"]  # the starting policy, scored on the same episodes
     assert end["current_fitness"] != end["fitness"]  # 300 updated steps later the current networks differ
     assert result["keep_best"]["window"] == 1 and result["keep_best"]["scores"] == []
+
+
+def test_a_cell_records_the_settings_it_ran_with_as_resolved_for_its_task(lc, tiny_prior, tmp_path):
+    from forge.adapt import AdaptConfig
+    from forge.tasks import get_task
+
+    tiny_prior.save(tmp_path / "prior")
+    cell = lc.Cell("forward_velocity", "prior", 0, str(tmp_path / "prior"), (0, 200), 1, (("relabel_size", 500),))
+    result = json.loads(lc.run_cell(cell))
+    assert result["settings"] == lc.cell_settings(cell, get_task("cheetah-run"))
+    assert result["settings"]["relabel_size"] == 500 and result["settings"]["keep_best_window"] == 0
+    walker = lc.Cell("walker2d_reward", "fresh", 0, "/p/prior", (0, 200), 1, (), "walker2d-distance",
+                     str(EXAMPLES / "walker2d_reward.py"), (str(EXAMPLES / "walker2d.py"),))
+    falls = lc.cell_settings(walker, lc.cell_task(walker))  # the walker can fall: the preset probes there
+    assert falls["keep_best_window"] == 1 and falls["keep_best_probe_same_starts"] is True
+    assert falls["initial_policy"] == "fresh"
+    sac = lc.Cell("walker2d_reward", "sac", 0, "", (200,), 1, (), "walker2d-distance", "", walker.task_files)
+    assert lc.cell_settings(sac, lc.cell_task(sac)) == lc.settings_of(AdaptConfig.from_preset("cpu"))
+
+
+def test_a_study_resumed_under_settings_that_changed_refuses_to_mix_its_cells(lc, tmp_path, capsys):
+    """A row made before the preset probed on bodies that fall records keep_best_window 0; the same cell
+    now runs with 1. Resuming into that file would put both into one table, so the script stops and says
+    which cells and settings differ; a row of the same settings, or one that records none, resumes."""
+    walker = dict(task="walker2d-distance", reward_file=str(EXAMPLES / "walker2d_reward.py"),
+                  task_files=(str(EXAMPLES / "walker2d.py"),))
+    cell = lc.Cell("walker2d_reward", "prior", 0, "/p/prior", (0, 2500), 2, **walker)
+    now = lc.cell_settings(cell, lc.cell_task(cell))
+    before = dict(now, keep_best_window=0, keep_best_probe_every=0)
+    old = json.loads(lc.CellResult(cell, [lc.Mark(2500, 1.0, 100.0, 10.0)], settings=before).to_json())
+    assert lc.changed_since([old], [cell]) == [
+        "prior seed 0: keep_best_probe_every 0 -> 1000, keep_best_window 0 -> 1"]
+    same = json.loads(lc.CellResult(cell, [lc.Mark(2500, 1.0, 100.0, 10.0)], settings=now).to_json())
+    unrecorded = dict(same, settings=None)
+    newer = dict(same, settings={k: v for k, v in now.items() if k != "keep_best_window"})  # a field it predates
+    assert lc.changed_since([same, unrecorded, newer], [cell]) == []
+    out = tmp_path / "walker.jsonl"
+    lc.append_line(out, json.dumps(old))
+    argv = ["--task-file", walker["task_files"][0], "--task", walker["task"], "--reward-file", walker["reward_file"],
+            "--prior", "/p/prior", "--starts", "prior", "--seeds", "0", "--checkpoints", "2500", "--out", str(out)]
+    with pytest.raises(SystemExit, match="(?s)1 finished cell.*other settings.*keep_best_window 0 -> 1.*another --out"):
+        lc.main(argv)
+    assert lc.read_results(out) == [old]  # nothing was run or written
