@@ -112,7 +112,7 @@ def cell_settings(cell: Cell, task: Any) -> dict[str, Any]:
     ``task`` as the fine-tuner resolves them (on a task that can fall the preset adds its probing keeper,
     ``AdaptConfig.for_task``)."""
     config = cell_config(cell)
-    return settings_of(config if cell.start in SCRATCH else config.for_task(task))
+    return (config if cell.start in SCRATCH else config.for_task(task)).recorded()
 
 
 def cell_task(cell: Cell) -> Any:
@@ -123,16 +123,14 @@ def cell_task(cell: Cell) -> Any:
     return get_task(cell.task, **dict(cell.task_options))
 
 
-def settings_of(config: Any) -> dict[str, Any]:
-    return json.loads(json.dumps(config.to_dict()))  # as a results line holds them (tuples as lists)
-
-
 def changed_since(rows: list[dict[str, Any]], cells: list[Cell]) -> list[str]:
     """For each finished row of ``cells`` whose recorded settings differ from what this code would run the
     cell with, one line naming the cell and the settings that changed. A key holds the cell's own
     settings (its ``--set`` overrides), not what the code resolves them to, so a change of a preset or of
     its rule for a task would otherwise put cells made before and after it into one table. Settings a
     row does not record (added to AdaptConfig since) are not compared."""
+    from forge.adapt.config import settings_changed
+
     by_key = {c.key(): c for c in cells}
     tasks: dict[tuple[Any, ...], Any] = {}
     out = []
@@ -143,10 +141,9 @@ def changed_since(rows: list[dict[str, Any]], cells: list[Cell]) -> list[str]:
         which = (cell.task, cell.task_files, cell.task_options)
         if which not in tasks:
             tasks[which] = cell_task(cell)
-        now = cell_settings(cell, tasks[which])
-        differ = sorted(k for k in row["settings"].keys() & now.keys() if row["settings"][k] != now[k])
+        differ = settings_changed(row["settings"], cell_settings(cell, tasks[which]))
         if differ:
-            out.append(f"{cell.start} seed {cell.seed}: " + ", ".join(f"{k} {row['settings'][k]!r} -> {now[k]!r}" for k in differ))
+            out.append(f"{cell.start} seed {cell.seed}: " + ", ".join(differ))
     return out
 
 
@@ -206,14 +203,14 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
 
     config = cell_config(cell)
     if cell.start in SCRATCH:
-        result.settings = settings_of(config)
+        result.settings = config.recorded()
         holder["policy"] = lambda: sac_policy(holder["model"])
         train_sac(task, reward, None, budget, config, cell.seed, "cpu", on_step,
                   on_model=lambda m: holder.__setitem__("model", m), algorithm=cell.start)
     else:
         prior = SkillPrior.load(cell.prior)
         tuner = SFFineTuner(prior, task, reward, config, seed=cell.seed)
-        result.settings = settings_of(tuner.cfg)  # as the fine-tuner resolved them for the task
+        result.settings = tuner.cfg.recorded()  # as the fine-tuner resolved them for the task
         result.skill_r2, result.start_used = float(tuner.fit.r2), tuner.start
         holder["policy"] = tuner.returned_policy  # with keep_best_window: what a child ending here returns
         holder["kept_from"] = lambda: getattr(tuner.keeper and tuner.keeper.choice(), "env_steps", None)

@@ -110,7 +110,7 @@ def test_a_cell_records_the_settings_it_ran_with_as_resolved_for_its_task(lc, ti
     assert falls["keep_best_window"] == 1 and falls["keep_best_probe_same_starts"] is True
     assert falls["initial_policy"] == "fresh"
     sac = lc.Cell("walker2d_reward", "sac", 0, "", (200,), 1, (), "walker2d-distance", "", walker.task_files)
-    assert lc.cell_settings(sac, lc.cell_task(sac)) == lc.settings_of(AdaptConfig.from_preset("cpu"))
+    assert lc.cell_settings(sac, lc.cell_task(sac)) == AdaptConfig.from_preset("cpu").recorded()
 
 
 def test_a_study_resumed_under_settings_that_changed_refuses_to_mix_its_cells(lc, tmp_path, capsys):

@@ -227,3 +227,23 @@ def test_a_cell_that_keeps_the_best_networks_records_which_it_returned(prior_dir
     assert rows[1]["keep_best"] == {"window": 1, "kept_from_env_steps": None, "kept_score": None, "last_score": None,
                                     "set_by": "settings"}
     assert rows[1]["fitness"] == rows[0]["fitness"]  # and they are the preset's, step for step
+
+
+def test_a_resume_refuses_cells_the_code_would_now_run_with_other_settings(prior_dir, tmp_path):
+    """A cell records the settings it ran with, resolved for the task; if the preset (or its rule for
+    bodies that fall) has changed since, the same candidate would now run otherwise, and a resume stops
+    instead of ranking cells made under both as one candidate."""
+    torch.set_num_threads(1)
+    spec, out = _spec(candidates=(Candidate("preset", FAST),), seeds=(0,), zero_shot=False), tmp_path / "calibration"
+    (row,) = run_calibration(prior_dir, spec, REWARD, out).rows
+    assert row["settings"] == AdaptConfig.from_preset("cpu", **dict(FAST), initial_policy="prior",
+                                                      eval_episodes=1).for_task(get_task("cheetah-run")).recorded()
+    made_before = dict(row, settings=dict(row["settings"], lr=0.01, keep_best_window=3))  # as an older preset had it
+    (out / CELLS_FILE).write_text(json.dumps(made_before) + "\n")
+    with pytest.raises(ConfigError, match=r"(?s)1 finished cell.*preset seed 0: keep_best_window 3 -> 0, lr 0.01 -> 0.001"
+                                          r".*another --out"):
+        run_calibration(prior_dir, spec, REWARD, out)
+    unrecorded = {k: v for k, v in row.items() if k != "settings"}  # a cell from before settings were recorded
+    (out / CELLS_FILE).write_text(json.dumps(unrecorded) + "\n")
+    trained = []
+    assert run_calibration(prior_dir, spec, REWARD, out, on_cell=trained.append).rows == [unrecorded] and not trained

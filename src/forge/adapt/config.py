@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -214,6 +215,10 @@ class AdaptConfig:
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
+    def recorded(self) -> dict[str, Any]:
+        """These settings as a JSON results line holds them (tuples as lists), for :func:`settings_changed`."""
+        return json.loads(json.dumps(self.to_dict()))
+
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "AdaptConfig":
         known = {f.name for f in dataclasses.fields(cls)}
@@ -248,3 +253,12 @@ PRESETS: dict[str, AdaptConfig] = {
 }
 
 
+
+
+def settings_changed(recorded: dict[str, Any], now: dict[str, Any]) -> list[str]:
+    """``"name old -> new"`` for each setting a finished cell recorded (:meth:`AdaptConfig.recorded`) that
+    the code would now give it otherwise, sorted by name. A study's cell keys hold the settings asked for
+    (``--set``, a candidate's overrides), not what a preset or its rule for a task resolves them to, so a
+    resumed study compares these before it puts new cells beside old ones. Settings added since the cell
+    was recorded are not compared: their defaults keep what ran before."""
+    return [f"{k} {recorded[k]!r} -> {now[k]!r}" for k in sorted(recorded.keys() & now.keys()) if recorded[k] != now[k]]

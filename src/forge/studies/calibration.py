@@ -11,8 +11,9 @@ the task's deterministic evaluation; :func:`choose` takes the best mean, and ``f
 --write`` stores the choice in the prior (:mod:`forge.adapt.body_settings`).
 
 A calibration is a study directory: ``spec.json`` (what it measures) and ``cells.jsonl`` (one line
-per finished cell, fsynced), so a killed calibration resumes cell by cell and a second one in the same
-folder with other settings is refused. Its env steps (candidates x seeds x budget) are a cost of the
+per finished cell, fsynced, each with the settings it ran with), so a killed calibration resumes cell
+by cell, and a second one in the same folder with other options, or a resume under code that would run
+a finished cell with other settings, is refused. Its env steps (candidates x seeds x budget) are a cost of the
 body, paid once, like pretraining's; they are recorded with the choice.
 """
 
@@ -303,6 +304,22 @@ def open_study(out_dir: str | Path, spec: CalibrationSpec) -> list[dict[str, Any
     return [r for r in read_cells(out_dir / CELLS_FILE) if (r["candidate"], r["seed"]) in wanted]
 
 
+def refuse_changed_cells(out_dir: str | Path, rows: Sequence[Mapping[str, Any]], now: Mapping[str, dict[str, Any]]) -> None:
+    """Stop a resume whose code would run a finished cell with other settings than it recorded (``now``:
+    each row name's settings as resolved for the task today): a candidate is kept by name and overrides,
+    so a change of the preset or of its rule for bodies that fall would otherwise rank cells made under
+    two settings as one candidate. Rows from before settings were recorded are taken as they are."""
+    from forge.adapt.config import settings_changed
+
+    changed = [f"{r['candidate']} seed {r['seed']}: " + ", ".join(differ) for r in rows
+               if r.get("settings") is not None and r["candidate"] in now
+               and (differ := settings_changed(r["settings"], now[r["candidate"]]))]
+    if changed:
+        raise ConfigError(f"{out_dir} holds {len(changed)} finished cell(s) that this code would run with other "
+                          "settings than they were made with:\n  " + "\n  ".join(changed)
+                          + "\npass another --out, or remove those lines from cells.jsonl to make them again")
+
+
 def run_calibration(
     prior_dir: str | Path,
     spec: CalibrationSpec,
@@ -341,16 +358,22 @@ def run_calibration(
         raise ConfigError(f"the calibration's reward is rejected for {task.name}: {exc}") from None
     open_prior(prior_dir, task.embodiment)  # the right body, and readable, before any worker loads it
     rows = open_study(out_dir, spec)
+    rows_to_train = ([(Candidate(ZERO_SHOT), 0)] if spec.zero_shot else []) + [(c, spec.budget) for c in spec.candidates]
+
+    def config_of(candidate: Candidate) -> AdaptConfig:
+        return AdaptConfig.from_preset(spec.preset, **candidate.overrides(), initial_policy="prior",
+                                       eval_episodes=spec.eval_episodes)
+
+    resolved = {c.name: config_of(c).for_task(task).recorded() for c, _ in rows_to_train}  # as each cell runs
+    refuse_changed_cells(out_dir, rows, resolved)
     done = {(r["candidate"], r["seed"]) for r in rows}
     files = task_file_payload(task_files)
     jobs, cells = [], {}
-    rows_to_train = ([(Candidate(ZERO_SHOT), 0)] if spec.zero_shot else []) + [(c, spec.budget) for c in spec.candidates]
     for candidate, budget in rows_to_train:
         for seed in spec.seeds:
             if (candidate.name, seed) in done:
                 continue
-            config = AdaptConfig.from_preset(spec.preset, **candidate.overrides(), initial_policy="prior",
-                                             eval_episodes=spec.eval_episodes)
+            config = config_of(candidate)
             job = CandidateJob(id=f"{candidate.name}.seed{seed}", task=spec.task, reward_source=reward_source,
                                budget=budget, learner=SF_LEARNER, seed=seed, adapt_config=config,
                                task_options=dict(spec.task_options), task_files=files, adapt_preset=spec.preset)
@@ -363,7 +386,7 @@ def run_calibration(
                "episode_fitness": list(result.evaluation.get("episode_fitness", [])),
                "skill_r2": (result.metrics.get("skill_fits") or [{}])[0].get("r2") if result.ok else None,
                "wall_time_s": result.wall_time_s, "env_steps": result.env_steps,
-               "error": None if result.ok else result.error}
+               "error": None if result.ok else result.error, "settings": resolved[name]}
         if result.ok and "keep_best" in result.metrics:  # which networks the cell returned, and why
             row["keep_best"] = {k: v for k, v in result.metrics["keep_best"].items() if k != "scores"}
         _append_line(Path(out_dir) / CELLS_FILE, row)
