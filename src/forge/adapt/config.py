@@ -253,8 +253,6 @@ PRESETS: dict[str, AdaptConfig] = {
 }
 
 
-
-
 def settings_changed(recorded: dict[str, Any], now: dict[str, Any]) -> list[str]:
     """``"name old -> new"`` for each setting a finished cell recorded (:meth:`AdaptConfig.recorded`) that
     the code would now give it otherwise, sorted by name. A study's cell keys hold the settings asked for

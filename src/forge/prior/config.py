@@ -79,7 +79,7 @@ class ExploreConfig:
     truncate_stuck: int = 1  # 1: cut an episode where the embodiment says it is stuck (an upside-down cheetah); 0: never
     restart_prob: float = 0.0  # chance an episode (after seed_steps) starts from a stored state instead of a reset
     restart_pool: int = 256  # stored states drawn for a restart; the most novel one is where the episode starts
-    restart_margin: int = 10  # a restart begins only at a state at least this many steps before a termination
+    restart_margin: int = 10  # a restart begins only at a state this many steps or more before its episode's fall
     novelty_cut_steps: int = 0  # cut an episode once its last N states were all familiar (0: never)
     novelty_cut_frac: float = 0.25  # "familiar": mean novelty of those N below this fraction of the recent mean
     alive_bonus: float = 0.0  # added to the novelty of every step that does not end the episode by termination

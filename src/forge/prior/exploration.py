@@ -237,10 +237,10 @@ class _Exploration:
 
     def _restart(self, env: Any, obs: np.ndarray, step: int, kind: str) -> np.ndarray:
         """Put ``env`` in the most novel of ``explore.restart_pool`` stored states (drawn uniformly among
-        the steps so far, less those within ``explore.restart_margin`` steps of a termination: a body
-        already falling would only fall again, and less those another kind of exploration env made:
-        the humanoid's supine states would end an upright episode at its first step) and return its
-        observation; ``obs``, the reset's, when no stored state qualifies."""
+        the steps so far, less those within ``explore.restart_margin`` steps of the fall that ended their
+        own episode: a body already falling would only fall again, and less those another kind of
+        exploration env made: the humanoid's supine states would end an upright episode at its first
+        step) and return its observation; ``obs``, the reset's, when no stored state qualifies."""
         if step == 0:  # nothing stored yet (explore.seed_steps=0)
             return obs
         pool = self.rng.integers(0, step, int(self.cfg.explore.restart_pool))

@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-from forge.adapt.config import FALL_PROBING
+from forge.adapt.config import FALL_PROBING, settings_changed
 from forge.errors import ConfigError
 from forge.io import atomic_write_json, read_json
 
@@ -309,8 +309,6 @@ def refuse_changed_cells(out_dir: str | Path, rows: Sequence[Mapping[str, Any]],
     each row name's settings as resolved for the task today): a candidate is kept by name and overrides,
     so a change of the preset or of its rule for bodies that fall would otherwise rank cells made under
     two settings as one candidate. Rows from before settings were recorded are taken as they are."""
-    from forge.adapt.config import settings_changed
-
     changed = [f"{r['candidate']} seed {r['seed']}: " + ", ".join(differ) for r in rows
                if r.get("settings") is not None and r["candidate"] in now
                and (differ := settings_changed(r["settings"], now[r["candidate"]]))]
