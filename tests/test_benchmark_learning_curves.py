@@ -113,7 +113,7 @@ def test_a_cell_records_the_settings_it_ran_with_as_resolved_for_its_task(lc, ti
     assert lc.cell_settings(sac, lc.cell_task(sac)) == AdaptConfig.from_preset("cpu").recorded()
 
 
-def test_a_study_resumed_under_settings_that_changed_refuses_to_mix_its_cells(lc, tmp_path, capsys):
+def test_a_study_resumed_under_settings_that_changed_refuses_to_mix_its_cells(lc, tmp_path):
     """A row made before the preset probed on bodies that fall records keep_best_window 0; the same cell
     now runs with 1. Resuming into that file would put both into one table, so the script stops and says
     which cells and settings differ; a row of the same settings, or one that records none, resumes."""

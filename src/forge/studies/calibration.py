@@ -358,11 +358,9 @@ def run_calibration(
     rows = open_study(out_dir, spec)
     rows_to_train = ([(Candidate(ZERO_SHOT), 0)] if spec.zero_shot else []) + [(c, spec.budget) for c in spec.candidates]
 
-    def config_of(candidate: Candidate) -> AdaptConfig:
-        return AdaptConfig.from_preset(spec.preset, **candidate.overrides(), initial_policy="prior",
-                                       eval_episodes=spec.eval_episodes)
-
-    resolved = {c.name: config_of(c).for_task(task).recorded() for c, _ in rows_to_train}  # as each cell runs
+    configs = {c.name: AdaptConfig.from_preset(spec.preset, **c.overrides(), initial_policy="prior",
+                                               eval_episodes=spec.eval_episodes) for c, _ in rows_to_train}
+    resolved = {name: config.for_task(task).recorded() for name, config in configs.items()}  # as each cell runs
     refuse_changed_cells(out_dir, rows, resolved)
     done = {(r["candidate"], r["seed"]) for r in rows}
     files = task_file_payload(task_files)
@@ -371,7 +369,7 @@ def run_calibration(
         for seed in spec.seeds:
             if (candidate.name, seed) in done:
                 continue
-            config = config_of(candidate)
+            config = configs[candidate.name]
             job = CandidateJob(id=f"{candidate.name}.seed{seed}", task=spec.task, reward_source=reward_source,
                                budget=budget, learner=SF_LEARNER, seed=seed, adapt_config=config,
                                task_options=dict(spec.task_options), task_files=files, adapt_preset=spec.preset)
