@@ -12,6 +12,7 @@ from pathlib import Path
 
 from forge.evolution.config import EvolutionConfig, RunConfig
 from forge.evolution.loop import RunOutcome, run_evolution
+from forge.evolution.store import RunStore
 from forge.testing.synthetic import TRAINER, SyntheticDesigner
 
 
@@ -80,3 +81,21 @@ def make_run(tmp_path: Path, designer=None) -> RunOutcome:
     cfg = RunConfig(task="cheetah-run", designer="synthetic", trainer=TRAINER,
                     evolution=EvolutionConfig(generations=3, population=5, islands=2, budget=10, seed=2))
     return run_evolution(cfg, tmp_path / "run", designer=designer or SyntheticDesigner(), executor=InProcessExecutor())
+
+
+TINY_EXPERIMENT = ("designer=synthetic", "trainer=forge.testing.synthetic:train", "generations=2", "population=3",
+                   "islands=2", "capacity=3", "budget=50")
+"""Settings of a forge experiment small enough for a test: the synthetic designer and trainer, two
+generations of three candidates on two islands."""
+
+
+def experiment_snapshot(root: Path) -> dict:
+    """Every finished candidate of every cell under ``root``: fitness (to 12 digits) and reward source,
+    so two experiments compare as equal when they found the same programs and scores."""
+    from forge.experiment import cell_states
+
+    out = {}
+    for s in cell_states(root):
+        run = RunStore(root / s.cell.path)
+        out[s.cell.path] = {i: (round(run.read_result(i)["fitness"], 12), run.reward_source(i)) for i in run.finished_ids()}
+    return out

@@ -1,13 +1,9 @@
-"""forge experiment: the grid, its cells as run directories, failures, resume after a kill, Ray cells."""
+"""forge experiment: the grid, its cells as run directories, failures, Ray cells (a killed or stopped
+experiment as a process: tests/test_experiment_interrupted.py)."""
 
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -19,8 +15,8 @@ from forge.experiment import ExperimentIncomplete, ExperimentSpec, ExperimentSto
 from forge.experiment.results import collect, cost_rows, final_scores, generation_curves
 from forge.experiment.spec import parse_seeds, parse_variants, split_label
 
-TINY = ("designer=synthetic", "trainer=forge.testing.synthetic:train", "generations=2", "population=3",
-        "islands=2", "capacity=3", "budget=50")
+from helpers import TINY_EXPERIMENT as TINY
+from helpers import experiment_snapshot as _snapshot
 
 
 def spec(**kw) -> ExperimentSpec:
@@ -199,69 +195,6 @@ def test_a_cell_that_cannot_start_stops_the_experiment_before_any_cell_runs(tmp_
     with pytest.raises(ConfigError, match="cell prior-only/default/seed-0: prior .* does not exist"):
         run_experiment(bad, root)
     assert not (root / "revolve-auto").exists()
-
-
-def _forge(*args: str) -> subprocess.Popen:
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    return subprocess.Popen([sys.executable, "-m", "forge.cli", *args], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-
-
-def _experiment_args(root: Path, seeds: str = "0,1") -> list[str]:
-    args = ["experiment", "--task", "cheetah-run", "--methods", "forge-island,prior-only", "--seeds", seeds,
-            "--designer", "synthetic", "--no-report", "--out", str(root)]
-    for item in TINY[1:]:
-        args += ["--set", item]
-    return [*args, "--set", "adapt.work_per_step=20", "--set", "generations=3"]
-
-
-def _snapshot(root: Path) -> dict:
-    out = {}
-    for s in cell_states(root):
-        run = RunStore(root / s.cell.path)
-        out[s.cell.path] = {i: (round(run.read_result(i)["fitness"], 12), run.reward_source(i)) for i in run.finished_ids()}
-    return out
-
-
-def test_killed_experiment_resumes_to_the_uninterrupted_result(tmp_path):
-    full, killed = tmp_path / "full", tmp_path / "killed"
-    p = _forge(*_experiment_args(full))
-    assert p.wait(timeout=300) == 0, p.stdout.read()
-    p = _forge(*_experiment_args(killed))
-    deadline = time.monotonic() + 240
-    first = killed / "forge-island" / "default" / "seed-0" / "state.json"
-    second_cell = killed / "forge-island" / "default" / "seed-1" / "individuals"
-    while time.monotonic() < deadline and not second_cell.is_dir():  # kill inside the second cell
-        time.sleep(0.05)
-    p.send_signal(signal.SIGKILL)
-    p.wait(timeout=30)
-    assert json.loads(first.read_text())["status"] == "finished"
-    states = {s.cell.path: s.status for s in cell_states(killed)}
-    assert states["prior-only/default/seed-1"] == "pending"
-    r = _forge("experiment", "resume", str(killed), "--no-report")
-    assert r.wait(timeout=300) == 0, r.stdout.read()
-    assert _snapshot(killed) == _snapshot(full)
-    assert all(s.status == "finished" for s in cell_states(killed))
-
-
-def test_sigterm_stops_an_experiment_cleanly_and_resume_finishes_it(tmp_path):
-    root = tmp_path / "exp"
-    p = _forge(*_experiment_args(root, seeds="0"))
-    second_cell = RunStore(root / "prior-only" / "default" / "seed-0")
-    deadline = time.monotonic() + 240
-    while time.monotonic() < deadline and not second_cell.finished_ids():  # stop inside the second cell
-        time.sleep(0.05)
-    p.send_signal(signal.SIGTERM)
-    out, _ = p.communicate(timeout=60)
-    assert p.returncode == 130, out
-    assert "stopped by SIGTERM" in out and f"forge experiment resume {root}" in " ".join(out.split())
-    states = {s.cell.path: s.status for s in cell_states(root)}
-    assert states == {"forge-island/default/seed-0": "finished",
-                      "prior-only/default/seed-0": "interrupted"}  # saved, not left "running"
-    assert all(second_cell.read_result(i)["error"] is None for i in second_cell.finished_ids())
-    r = _forge("experiment", "resume", str(root), "--no-report")
-    assert r.wait(timeout=300) == 0, r.stdout.read()
-    assert all(s.status == "finished" for s in cell_states(root))
 
 
 def test_cells_as_ray_tasks_give_the_serial_result(tmp_path):

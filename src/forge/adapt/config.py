@@ -39,6 +39,11 @@ class AdaptConfig:
     """Clip of the target-smoothing noise."""
     actor_delay: int = 2
     """Critic updates per actor update (TD3's delay; 1 updates the actor at every step)."""
+    updates_per_step: int = 1
+    """FORGE learner: gradient updates per env step once learning starts (the update-to-data ratio).
+    More learns more from each env step the budget pays for, at that many times the update cost;
+    ``actor_delay`` counts these updates, so ``actor_delay = updates_per_step`` keeps one actor
+    update per env step."""
     offline_fraction: float = 0.5
     """Share of each minibatch drawn from the relabeled prior buffer (see the class docstring)."""
     relabel_size: int = 100_000
@@ -184,7 +189,8 @@ class AdaptConfig:
             require(self.torch_threads >= 1, "adapt.torch_threads", "be at least 1", self.torch_threads)
         if not 0.0 <= self.offline_fraction <= 1.0:
             raise ConfigError(f"offline_fraction must be in [0, 1], got {self.offline_fraction}")
-        for name in ("batch_size", "relabel_size", "refit_every", "actor_delay", "sac_batch_size", "sac_chunk"):
+        for name in ("batch_size", "relabel_size", "refit_every", "actor_delay", "updates_per_step",
+                     "sac_batch_size", "sac_chunk"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
         if self.initial_policy not in ("prior", "fresh", "auto"):

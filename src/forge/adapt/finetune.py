@@ -395,7 +395,8 @@ class SFFineTuner:
                 ep_return, ep_len = 0.0, 0
             obs = next_obs
             if step >= learning_starts:
-                self.update(online, stats)
+                for _ in range(cfg.updates_per_step):
+                    self.update(online, stats)
             if step % cfg.refit_every == 0 and online.size == online.pos:  # ring not wrapped yet
                 self.refit(online, last_fit, online.size)
                 last_fit = online.size
