@@ -48,6 +48,13 @@ class AdaptConfig:
     """Share of each minibatch drawn from the relabeled prior buffer (see the class docstring)."""
     relabel_size: int = 100_000
     """Prior-buffer transitions relabeled with the candidate reward (the skill fit and the offline rows)."""
+    relabel_task_states: bool = False
+    """On a task that says which states its episodes can be in (``TaskSpec.task_states``): relabel only
+    prior rows that start in one, and mark a row whose next state is outside as terminal, so neither
+    the skill fit nor the critic learns from states the task ends on (the humanoid's buffer is three
+    quarters floor, which ``humanoid-locomotion`` never visits). Off by default: on the humanoid it
+    lifts the skill fit's R^2 from -8.5 to 0.80 and the zero-shot skill, and lowers the fine-tuned
+    policy at 10K env steps (docs/adapt.md, "Relabeling only the task's own states")."""
     residual_critic: bool = True
     """Learn Q_res, the part of r that phi~^T z* misses, as one more output of psi's network."""
     residual_weight: float = 1.0

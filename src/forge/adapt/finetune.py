@@ -64,20 +64,27 @@ class FineTuneResult:
 
 
 def relabel_prior(
-    prior: "SkillPrior", reward: CandidateReward, size: int, seed: int, device: str, scale: "ActionScale"
+    prior: "SkillPrior", reward: CandidateReward, size: int, seed: int, device: str, scale: "ActionScale",
+    task_states: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> OfflineData:
     """Relabel ``size`` random transitions of the prior buffer (all usable ones if there are fewer).
 
     Rows whose stored reward inputs are incomplete (expert data without simulator state) are left
-    out, so every offline reward comes from the same inputs an online step would give. Buffer actions
+    out, so every offline reward comes from the same inputs an online step would give. With
+    ``task_states`` (``TaskSpec.task_states``) so are rows that start where the task's episodes cannot
+    be, and a row that ends outside counts as terminal, as the task's own step would. Buffer actions
     are in env units; the actor and psi work in [-1, 1], so they are rescaled here once.
     """
     buffer = prior.buffer
-    usable = np.flatnonzero(buffer.complete_mask(reward.input_keys))
+    usable = buffer.complete_mask(reward.input_keys)
+    if task_states is not None:
+        usable &= np.asarray(task_states(buffer.observations), dtype=bool)
+    usable = np.flatnonzero(usable)
     if usable.size == 0:
         raise ForgeError(
-            "no transition in the prior's buffer has every input this reward reads; "
-            "pretrain with a buffer that stores them (RND exploration does)"
+            "no transition in the prior's buffer has every input this reward reads"
+            + (" and starts in a state the task's episodes can be in" if task_states is not None else "")
+            + "; pretrain with a buffer that stores them (RND exploration does)"
         )
     rng = np.random.default_rng(seed)
     idx = np.sort(rng.choice(usable, size=size, replace=False)) if size < usable.size else usable
@@ -85,13 +92,16 @@ def relabel_prior(
     as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32, device=device)  # noqa: E731
     next_obs = as_t(buffer.next_observations[idx])
     phi_next = prior.features_of(next_obs)
+    terminated = np.asarray(buffer.terminated[idx], dtype=bool).reshape(-1)
+    if task_states is not None:
+        terminated = terminated | ~np.asarray(task_states(buffer.next_observations[idx]), dtype=bool)
     return OfflineData(
         obs=as_t(buffer.observations[idx]),
         action=as_t(scale.from_env(buffer.actions[idx])).clamp_(-1.0, 1.0),
         next_obs=next_obs,
         phi_next=phi_next,
         reward=as_t(rewards).reshape(-1),
-        not_done=1.0 - as_t(buffer.terminated[idx]).reshape(-1),
+        not_done=1.0 - as_t(terminated),
     )
 
 
@@ -171,7 +181,8 @@ class SFFineTuner:
         env = task.make_env()
         self.scale = ActionScale(env.action_space)
         env.close()
-        self.offline = relabel_prior(prior, reward, config.relabel_size, seed, device, self.scale)
+        self.offline = relabel_prior(prior, reward, config.relabel_size, seed, device, self.scale,
+                                     task.task_states if config.relabel_task_states else None)
         self.fit = fit_skill(self.offline.phi_next, self.offline.reward, config.ridge, intercept=config.skill_intercept)
         self.initial_fit = self.fit.to_dict()
         self.d = int(self.offline.phi_next.shape[1])

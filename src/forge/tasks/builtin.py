@@ -127,6 +127,18 @@ def make_humanoid_explore_env_ending_on_fall(episode_index: int) -> gym.Env:
     return make_humanoid_explore_env(episode_index, end_on_fall=True)
 
 
+HUMANOID_HEALTHY_Z = (1.0, 2.0)
+"""Gymnasium Humanoid's healthy torso heights (m): ``humanoid-locomotion`` ends outside them."""
+
+
+def humanoid_upright(observations: np.ndarray) -> np.ndarray:
+    """Rows whose torso height (the observation's first entry) is inside Gymnasium's healthy range: the
+    only states a ``humanoid-locomotion`` episode can be in (its step ends one anywhere else)."""
+    z = np.asarray(observations)[..., 0]
+    low, high = HUMANOID_HEALTHY_Z
+    return (z > low) & (z < high)
+
+
 def humanoid_locomotion(fitness_horizon: str = "episode") -> TaskSpec:
     return TaskSpec(
         name="humanoid-locomotion",
@@ -150,6 +162,7 @@ def humanoid_locomotion(fitness_horizon: str = "episode") -> TaskSpec:
         data_dir=DATA_ROOT / "humanoid-locomotion",
         options={"fitness_horizon": fitness_horizon},
         ends_on_fall=True,
+        task_states=humanoid_upright,
     )
 
 

@@ -116,6 +116,7 @@ def gym_task(
     make_kwargs: Mapping[str, Any] | None = None,
     register_now: bool = True,
     ends_on_fall: bool | None = None,
+    task_states: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> TaskSpec:
     """A task for any Gymnasium env id with a flat Box observation and action.
 
@@ -125,7 +126,8 @@ def gym_task(
     ``ends_on_fall`` says whether the body's own state can end an episode early (``TaskSpec.ends_on_fall``);
     None reads it from the env: Gymnasium's MuJoCo bodies that can fall (Walker2d, Ant, Hopper,
     Humanoid) keep their ``terminate_when_unhealthy`` choice, and any other env counts as one that
-    does not end early. Pass it for an env that ends episodes some other way.
+    does not end early. Pass it for an env that ends episodes some other way. ``task_states`` (see
+    ``TaskSpec.task_states``) is for an embodiment whose prior explores states this task never visits.
     """
     kwargs = dict(make_kwargs or {})
 
@@ -174,6 +176,7 @@ def gym_task(
         eval_episodes=eval_episodes,
         data_dir=Path(data_dir) if data_dir is not None else None,
         ends_on_fall=ends_on_fall,
+        task_states=task_states,
     )
     if register_now:
         emb = None

@@ -65,6 +65,12 @@ class TaskSpec:
     """Whether an episode can end before ``max_steps`` because of the body's own state (a fall, the
     torso leaving a healthy range), not only by the time limit. The ``cpu`` fine-tuning preset ranks
     copies of the networks by deterministic probes on such tasks (``AdaptConfig.probe_on_falls``)."""
+    task_states: Callable[[np.ndarray], np.ndarray] | None = None
+    """Which observations (rows of a batch) an episode of this task can be in, as booleans, for a task
+    whose body's prior covers more: the humanoid's buffer holds the supine and fallen states its standup
+    task needs, and ``humanoid-locomotion`` ends as soon as the torso is below 1 m. Fine-tuning relabels
+    only prior rows that start inside and counts a row that leaves as the end of an episode
+    (``AdaptConfig.relabel_task_states``). None: every state is one the task can be in."""
 
     @property
     def reward_input_names(self) -> tuple[str, ...]:
