@@ -45,8 +45,11 @@ def test_only_rows_that_start_inside_are_relabeled_and_leaving_ends_them(tiny_pr
     assert np.array_equal(everything.not_done.numpy(), 1.0 - stored_end.astype(np.float32))
 
     nowhere = dataclasses.replace(task, task_states=lambda obs: np.zeros(len(obs), bool))
-    with pytest.raises(ForgeError, match="starts in a state the task's episodes can be in"):
+    with pytest.raises(ForgeError, match="starts in a state this task's episodes can be in.*relabel_task_states=false"):
         _tuner(tiny_prior, nowhere, relabel_task_states=True)
+    one_answer = dataclasses.replace(task, task_states=lambda obs: True)
+    with pytest.raises(ForgeError, match="one boolean per observation row, 2000 here; it returned shape \\(\\)"):
+        _tuner(tiny_prior, one_answer, relabel_task_states=True)
 
 
 def test_the_humanoid_runs_only_inside_gymnasiums_healthy_heights():

@@ -76,16 +76,18 @@ def relabel_prior(
     are in env units; the actor and psi work in [-1, 1], so they are rescaled here once.
     """
     buffer = prior.buffer
-    usable = buffer.complete_mask(reward.input_keys)
-    if task_states is not None:
-        usable &= np.asarray(task_states(buffer.observations), dtype=bool)
-    usable = np.flatnonzero(usable)
+    usable = np.flatnonzero(buffer.complete_mask(reward.input_keys))
     if usable.size == 0:
         raise ForgeError(
-            "no transition in the prior's buffer has every input this reward reads"
-            + (" and starts in a state the task's episodes can be in" if task_states is not None else "")
-            + "; pretrain with a buffer that stores them (RND exploration does)"
+            "no transition in the prior's buffer has every input this reward reads; "
+            "pretrain with a buffer that stores them (RND exploration does)"
         )
+    if task_states is not None:
+        usable = usable[_task_rows(task_states, buffer.observations)[usable]]
+        if usable.size == 0:
+            raise ForgeError("no transition in the prior's buffer starts in a state this task's episodes can be in "
+                             "(TaskSpec.task_states); fine-tune with adapt.relabel_task_states=false, or pretrain "
+                             "a prior that explores the task's states")
     rng = np.random.default_rng(seed)
     idx = np.sort(rng.choice(usable, size=size, replace=False)) if size < usable.size else usable
     rewards, _ = reward.batch_reward(buffer.reward_inputs(idx))
@@ -94,7 +96,7 @@ def relabel_prior(
     phi_next = prior.features_of(next_obs)
     terminated = np.asarray(buffer.terminated[idx], dtype=bool).reshape(-1)
     if task_states is not None:
-        terminated = terminated | ~np.asarray(task_states(buffer.next_observations[idx]), dtype=bool)
+        terminated = terminated | ~_task_rows(task_states, buffer.next_observations[idx])
     return OfflineData(
         obs=as_t(buffer.observations[idx]),
         action=as_t(scale.from_env(buffer.actions[idx])).clamp_(-1.0, 1.0),
@@ -104,6 +106,15 @@ def relabel_prior(
         not_done=1.0 - as_t(terminated),
     )
 
+
+
+def _task_rows(task_states: Callable[[np.ndarray], np.ndarray], observations: np.ndarray) -> np.ndarray:
+    """``task_states`` of ``observations`` as one boolean per row (a task's own code: checked here)."""
+    inside = np.asarray(task_states(observations))
+    if inside.shape != (len(observations),):
+        raise ForgeError(f"TaskSpec.task_states must return one boolean per observation row, {len(observations)} "
+                         f"here; it returned shape {inside.shape}")
+    return inside.astype(bool)
 
 
 class UpdateStats:
