@@ -26,10 +26,10 @@ from forge.adapt.checkpoint import Checkpoint
 from forge.adapt.config import AdaptConfig
 from forge.adapt.keep_best import KeepBest, ProbingKeepBest
 from forge.adapt.probes import PoseProbe, SnapshotActor
+from forge.adapt.relabel import relabel_prior
 from forge.adapt.reward_env import CandidateReward
 from forge.adapt.sf_checkpoint import SF_KIND, ActionScale, load_sf_weights, network_shapes
 from forge.adapt.skill import SkillFit, fit_skill, refit_skill
-from forge.errors import ForgeError
 from forge.prior.networks import (
     actor_only_step, make_adam, polyak_params, sf_td_targets, smoothed_target_action,
 )
@@ -41,80 +41,11 @@ if TYPE_CHECKING:  # signatures only: the prior package imports torch and gymnas
     from forge.prior.artifact import SkillPrior
 
 @dataclass
-class OfflineData:
-    """The relabeled subset of the prior buffer, as device tensors."""
-
-    obs: torch.Tensor
-    action: torch.Tensor
-    next_obs: torch.Tensor
-    phi_next: torch.Tensor
-    reward: torch.Tensor
-    not_done: torch.Tensor
-
-    def __len__(self) -> int:
-        return int(self.obs.shape[0])
-
-
-@dataclass
 class FineTuneResult:
     actor: torch.nn.Module
     sf: torch.nn.Module
     fit: SkillFit
     metrics: dict[str, Any] = field(default_factory=dict)
-
-
-def relabel_prior(
-    prior: "SkillPrior", reward: CandidateReward, size: int, seed: int, device: str, scale: "ActionScale",
-    task_states: Callable[[np.ndarray], np.ndarray] | None = None,
-) -> OfflineData:
-    """Relabel ``size`` random transitions of the prior buffer (all usable ones if there are fewer).
-
-    Rows whose stored reward inputs are incomplete (expert data without simulator state) are left
-    out, so every offline reward comes from the same inputs an online step would give. With
-    ``task_states`` (``TaskSpec.task_states``) so are rows that start where the task's episodes cannot
-    be, and a row that ends outside counts as terminal, as the task's own step would. Buffer actions
-    are in env units; the actor and psi work in [-1, 1], so they are rescaled here once.
-    """
-    buffer = prior.buffer
-    usable = np.flatnonzero(buffer.complete_mask(reward.input_keys))
-    if usable.size == 0:
-        raise ForgeError(
-            "no transition in the prior's buffer has every input this reward reads; "
-            "pretrain with a buffer that stores them (RND exploration does)"
-        )
-    if task_states is not None:
-        usable = usable[_task_rows(task_states, buffer.observations)[usable]]
-        if usable.size == 0:
-            raise ForgeError("no transition in the prior's buffer starts in a state this task's episodes can be in "
-                             "(TaskSpec.task_states); fine-tune with adapt.relabel_task_states=false, or pretrain "
-                             "a prior that explores the task's states")
-    rng = np.random.default_rng(seed)
-    idx = np.sort(rng.choice(usable, size=size, replace=False)) if size < usable.size else usable
-    rewards, _ = reward.batch_reward(buffer.reward_inputs(idx))
-    as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32, device=device)  # noqa: E731
-    next_obs = as_t(buffer.next_observations[idx])
-    phi_next = prior.features_of(next_obs)
-    terminated = np.asarray(buffer.terminated[idx], dtype=bool).reshape(-1)
-    if task_states is not None:
-        terminated = terminated | ~_task_rows(task_states, buffer.next_observations[idx])
-    return OfflineData(
-        obs=as_t(buffer.observations[idx]),
-        action=as_t(scale.from_env(buffer.actions[idx])).clamp_(-1.0, 1.0),
-        next_obs=next_obs,
-        phi_next=phi_next,
-        reward=as_t(rewards).reshape(-1),
-        not_done=1.0 - as_t(terminated),
-    )
-
-
-
-def _task_rows(task_states: Callable[[np.ndarray], np.ndarray], observations: np.ndarray) -> np.ndarray:
-    """``task_states`` of ``observations`` as one boolean per row (a task's own code: checked here)."""
-    inside = np.asarray(task_states(observations))
-    if inside.shape != (len(observations),):
-        raise ForgeError(f"TaskSpec.task_states must return one boolean per observation row, {len(observations)} "
-                         f"here; it returned shape {inside.shape}")
-    return inside.astype(bool)
 
 
 class UpdateStats:
