@@ -99,3 +99,18 @@ def experiment_snapshot(root: Path) -> dict:
         run = RunStore(root / s.cell.path)
         out[s.cell.path] = {i: (round(run.read_result(i)["fitness"], 12), run.reward_source(i)) for i in run.finished_ids()}
     return out
+
+
+def forward_velocity_tuner(prior, task=None, relabel_size: int = 2000, **settings):
+    """An SFFineTuner of ``prior`` on ``task`` (default ``cheetah-run``) under its ``forward_velocity``
+    starter, with the ``cpu`` preset plus ``settings``, seed 0: the fine-tuner most adapt tests train."""
+    from forge.adapt import AdaptConfig
+    from forge.adapt.finetune import SFFineTuner
+    from forge.adapt.reward_env import CandidateReward
+    from forge.rewards import RewardProgram
+    from forge.tasks import get_task
+
+    task = task if task is not None else get_task("cheetah-run")
+    program = RewardProgram.from_source((task.starter_dir / "forward_velocity.py").read_text(), task)
+    config = AdaptConfig.from_preset("cpu", relabel_size=relabel_size, **settings)
+    return SFFineTuner(prior, task, CandidateReward(task, program), config, seed=0)

@@ -15,11 +15,11 @@ from forge.adapt import AdaptConfig
 from forge.adapt.finetune import SFFineTuner
 from forge.adapt.policy import skill_policy
 from forge.adapt.keep_best import KeepBest, ProbingKeepBest
-from forge.adapt.reward_env import CandidateReward
 from forge.errors import ConfigError
-from forge.rewards import RewardProgram
 from forge.tasks import get_task
 from forge.tasks.builtin import make_cheetah_env
+
+from helpers import forward_velocity_tuner as _tuner
 
 EPISODE = 50
 
@@ -111,12 +111,6 @@ def _short_cheetah(scripted: list[float] | None = None, **fields: Any):
         values = iter(scripted)
         fields["episode_fitness"] = lambda signals: next(values)
     return dataclasses.replace(task, make_env=make_env, **fields)
-
-
-def _tuner(prior, task, **settings) -> SFFineTuner:
-    program = RewardProgram.from_source((task.starter_dir / "forward_velocity.py").read_text(), task)
-    config = AdaptConfig.from_preset("cpu", relabel_size=2000, **settings)
-    return SFFineTuner(prior, task, CandidateReward(task, program), config, seed=0)
 
 
 def _state(module: torch.nn.Module) -> list[torch.Tensor]:

@@ -8,17 +8,9 @@ import torch
 
 from forge.adapt import AdaptConfig
 from forge.adapt.finetune import SFFineTuner
-from forge.adapt.reward_env import CandidateReward
 from forge.errors import ConfigError
-from forge.rewards import RewardProgram
-from forge.tasks import get_task
 
-
-def _tuner(prior, **settings) -> SFFineTuner:
-    task = get_task("cheetah-run")
-    program = RewardProgram.from_source((task.starter_dir / "forward_velocity.py").read_text(), task)
-    config = AdaptConfig.from_preset("cpu", relabel_size=2000, **settings)
-    return SFFineTuner(prior, task, CandidateReward(task, program), config, seed=0)
+from helpers import forward_velocity_tuner as _tuner
 
 
 def _actor_state(tuner: SFFineTuner) -> list[torch.Tensor]:

@@ -8,19 +8,16 @@ import numpy as np
 import pytest
 import torch
 
-from forge.adapt import AdaptConfig
 from forge.adapt.finetune import SFFineTuner
-from forge.adapt.reward_env import CandidateReward
 from forge.errors import ForgeError
-from forge.rewards import RewardProgram
 from forge.tasks import get_task
 from forge.tasks.builtin import humanoid_upright
 
+from helpers import forward_velocity_tuner
+
 
 def _tuner(prior, task, **settings) -> SFFineTuner:
-    program = RewardProgram.from_source((task.starter_dir / "forward_velocity.py").read_text(), task)
-    config = AdaptConfig.from_preset("cpu", relabel_size=100_000, **settings)
-    return SFFineTuner(prior, task, CandidateReward(task, program), config, seed=0)
+    return forward_velocity_tuner(prior, task, relabel_size=100_000, **settings)  # every row of the buffer
 
 
 def test_only_rows_that_start_inside_are_relabeled_and_leaving_ends_them(tiny_prior):
