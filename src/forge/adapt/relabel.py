@@ -64,11 +64,12 @@ def relabel_prior(
     idx = np.sort(rng.choice(usable, size=size, replace=False)) if size < usable.size else usable
     rewards, _ = reward.batch_reward(buffer.reward_inputs(idx))
     as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32, device=device)  # noqa: E731
-    next_obs = as_t(buffer.next_observations[idx])
+    next_rows = buffer.next_observations[idx]  # one copy of the chosen rows, for the features and the task
+    next_obs = as_t(next_rows)
     phi_next = prior.features_of(next_obs)
     terminated = np.asarray(buffer.terminated[idx], dtype=bool).reshape(-1)
     if task_states is not None:
-        terminated = terminated | ~_task_rows(task_states, buffer.next_observations[idx])
+        terminated = terminated | ~_task_rows(task_states, next_rows)
     return OfflineData(
         obs=as_t(buffer.observations[idx]),
         action=as_t(scale.from_env(buffer.actions[idx])).clamp_(-1.0, 1.0),
@@ -77,7 +78,6 @@ def relabel_prior(
         reward=as_t(rewards).reshape(-1),
         not_done=1.0 - as_t(terminated),
     )
-
 
 
 def _task_rows(task_states: Callable[[np.ndarray], np.ndarray], observations: np.ndarray) -> np.ndarray:
