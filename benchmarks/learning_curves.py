@@ -82,6 +82,7 @@ class CellResult:
     cell: Cell
     marks: list[Mark] = field(default_factory=list)
     skill_r2: float | None = None
+    skill_fit: dict[str, Any] | None = None  # FORGE starts: the skill fit, with its in-task R^2 where the task names its states
     start_used: str | None = None
     held_episodes: int | None = None  # FORGE starts: training episodes that held a pose (docs/adapt.md)
     episodes: int | None = None
@@ -91,7 +92,7 @@ class CellResult:
 
     def to_json(self) -> str:
         d = {"key": self.cell.key(), "cell": asdict(self.cell), "marks": [asdict(m) for m in self.marks],
-             "skill_r2": self.skill_r2, "start_used": self.start_used, "held_episodes": self.held_episodes,
+             "skill_r2": self.skill_r2, "skill_fit": self.skill_fit, "start_used": self.start_used, "held_episodes": self.held_episodes,
              "episodes": self.episodes, "pose_probes": self.pose_probes, "keep_best": self.keep_best,
              "settings": self.settings}
         return json.dumps(d)
@@ -211,7 +212,7 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
         prior = SkillPrior.load(cell.prior)
         tuner = SFFineTuner(prior, task, reward, config, seed=cell.seed)
         result.settings = tuner.cfg.recorded()  # as the fine-tuner resolved them for the task
-        result.skill_r2, result.start_used = float(tuner.fit.r2), tuner.start
+        result.skill_r2, result.skill_fit, result.start_used = float(tuner.fit.r2), dict(tuner.initial_fit), tuner.start
         holder["policy"] = tuner.returned_policy  # with keep_best_window: what a child ending here returns
         holder["kept_from"] = lambda: getattr(tuner.keeper and tuner.keeper.choice(), "env_steps", None)
         holder["current"] = tuner.policy

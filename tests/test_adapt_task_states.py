@@ -56,3 +56,44 @@ def test_the_humanoid_runs_only_inside_gymnasiums_healthy_heights():
     assert get_task("humanoid-locomotion").task_states is humanoid_upright
     assert get_task("humanoid-standup").task_states is None  # its episodes begin on the floor
     assert get_task("cheetah-run").task_states is None
+
+
+def test_the_skill_fit_is_also_scored_on_the_tasks_own_states():
+    """Rows inside follow r = phi.z_true exactly, rows outside are a constant the centred features miss:
+    the fit over every row explains little, a fit on the inside rows everything, and the skill in use
+    (fitted over every row) lies between them on the inside rows, computed here by hand."""
+    from forge.adapt.skill import fit_skill, skill_r2, task_state_fit
+
+    gen = torch.Generator().manual_seed(0)
+    phi = torch.randn(400, 4, generator=gen, dtype=torch.float64)
+    inside = torch.arange(400) < 100
+    z_true = torch.tensor([1.0, -2.0, 0.5, 0.0], dtype=torch.float64)
+    r = torch.where(inside, phi @ z_true, torch.full((400,), 3.0, dtype=torch.float64))
+    fit = fit_skill(phi, r, 1e-9)
+    seen = task_state_fit(fit, phi, r, inside, 1e-9)
+    assert seen["task_rows"] == 100
+    assert seen["r2_task_fit"] == pytest.approx(1.0, abs=1e-9)
+    pred = phi[inside] @ fit.z.double()
+    by_hand = 1.0 - float(((r[inside] - pred) ** 2).sum() / ((r[inside] - r[inside].mean()) ** 2).sum())
+    assert seen["r2_task_states"] == pytest.approx(by_hand, rel=1e-9)
+    assert fit.r2 < seen["r2_task_states"] < 0.99
+    assert skill_r2(fit, phi, r) == pytest.approx(fit.r2, abs=1e-9)  # over the rows it was fitted on: its own R^2
+    assert skill_r2(fit, phi[:1], r[:1]) is None  # one row has no variance to explain
+    nothing = task_state_fit(fit, phi, r, torch.zeros(400, dtype=torch.bool), 1e-9)
+    assert nothing == {"task_rows": 0, "r2_task_states": None, "r2_task_fit": None}
+
+
+def test_fine_tuning_reports_the_in_task_fit_only_for_a_task_that_names_its_states(tiny_prior):
+    torch.set_num_threads(1)
+    line = float(np.median(np.asarray(tiny_prior.buffer.observations)[:, 0]))
+    task = dataclasses.replace(get_task("cheetah-run"), task_states=lambda obs: np.asarray(obs)[..., 0] > line)
+    plain = _tuner(tiny_prior, get_task("cheetah-run"))
+    assert plain.offline.in_task is None and "r2_task_states" not in plain.initial_fit
+    marked = _tuner(tiny_prior, task)
+    assert marked.initial_fit["task_rows"] == int(marked.offline.in_task.sum()) == len(marked.offline) // 2
+    assert marked.initial_fit["r2"] == plain.initial_fit["r2"]  # the skill in use is fitted as before
+    assert torch.equal(marked.fit.z, plain.fit.z) and torch.equal(marked.offline.reward, plain.offline.reward)
+    only = _tuner(tiny_prior, task, relabel_task_states=True)  # fitted on those rows: one R^2, three ways
+    assert only.initial_fit["r2_task_states"] == pytest.approx(only.initial_fit["r2"], abs=1e-6)
+    assert only.initial_fit["r2_task_fit"] == pytest.approx(only.initial_fit["r2"], abs=1e-9)
+    assert only.initial_fit["r2_task_fit"] == pytest.approx(marked.initial_fit["r2_task_fit"], abs=1e-6)

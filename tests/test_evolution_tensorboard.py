@@ -41,12 +41,14 @@ def test_learner_metrics_become_tagged_scalars():
         "curve": [{"env_steps": 1000, "psi_loss": 2.0, "residual_loss": 0.5, "actor_loss": -1.0, "q_td_error": 0.1,
                    "steps_per_s": None}],
         "episodes": [{"env_steps": 1000, "return": 12.5, "length": 1000}],
-        "skill_fits": [{"env_steps": 0, "r2": 0.4, "z_norm": 1.5, "bias": 0.0, "rows": 10}],
+        "skill_fits": [{"env_steps": 0, "r2": 0.4, "z_norm": 1.5, "bias": 0.0, "rows": 10, "task_rows": 4,
+                        "r2_task_states": -0.5, "r2_task_fit": None}],  # no fit on the task's rows alone
     }
     got = {(tag, step): value for tag, value, step in candidate_scalars(forge_sf, 3.0, 5000)}
     assert got == {("loss/psi", 1000): 2.0, ("loss/residual", 1000): 0.5, ("loss/actor", 1000): -1.0,
                    ("loss/q_td_error", 1000): 0.1, ("episode/return", 1000): 12.5, ("skill/r2", 0): 0.4,
-                   ("skill/z_norm", 0): 1.5, ("skill/bias", 0): 0.0, ("fitness", 5000): 3.0}
+                   ("skill/z_norm", 0): 1.5, ("skill/bias", 0): 0.0, ("skill/r2_task_states", 0): -0.5,
+                   ("fitness", 5000): 3.0}
     sac = {"chunks": [{"env_steps": 5000, "mean_episode_return": -3.0, "actor_loss": 4.0, "critic_loss": 0.2,
                        "ent_coef": 0.1, "episodes": 5}]}
     assert {t for t, _, _ in candidate_scalars(sac, None, 5000)} == {

@@ -29,7 +29,7 @@ from forge.adapt.probes import PoseProbe, SnapshotActor
 from forge.adapt.relabel import relabel_prior
 from forge.adapt.reward_env import CandidateReward
 from forge.adapt.sf_checkpoint import SF_KIND, ActionScale, load_sf_weights, network_shapes
-from forge.adapt.skill import SkillFit, fit_skill, refit_skill
+from forge.adapt.skill import SkillFit, fit_skill, refit_skill, task_state_fit
 from forge.prior.networks import (
     actor_only_step, make_adam, polyak_params, sf_td_targets, smoothed_target_action,
 )
@@ -123,10 +123,13 @@ class SFFineTuner:
         env = task.make_env()
         self.scale = ActionScale(env.action_space)
         env.close()
-        self.offline = relabel_prior(prior, reward, config.relabel_size, seed, device, self.scale,
-                                     task.task_states if config.relabel_task_states else None)
+        self.offline = relabel_prior(prior, reward, config.relabel_size, seed, device, self.scale, task.task_states,
+                                     only_task_states=config.relabel_task_states)
         self.fit = fit_skill(self.offline.phi_next, self.offline.reward, config.ridge, intercept=config.skill_intercept)
         self.initial_fit = self.fit.to_dict()
+        if self.offline.in_task is not None:  # the fit seen from the task's own states (docs/adapt.md)
+            self.initial_fit.update(task_state_fit(self.fit, self.offline.phi_next, self.offline.reward,
+                                                   self.offline.in_task, config.ridge))
         self.d = int(self.offline.phi_next.shape[1])
         self.start = "parent" if init is not None else starting_point(config, self.fit.r2)
         self.actor = copy.deepcopy(prior.actor).to(device)

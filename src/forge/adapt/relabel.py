@@ -30,6 +30,7 @@ class OfflineData:
     phi_next: torch.Tensor
     reward: torch.Tensor
     not_done: torch.Tensor
+    in_task: torch.Tensor | None = None  # per row, whether it starts in the task's states (when the task names them)
 
     def __len__(self) -> int:
         return int(self.obs.shape[0])
@@ -37,15 +38,17 @@ class OfflineData:
 
 def relabel_prior(
     prior: "SkillPrior", reward: CandidateReward, size: int, seed: int, device: str, scale: "ActionScale",
-    task_states: Callable[[np.ndarray], np.ndarray] | None = None,
+    task_states: Callable[[np.ndarray], np.ndarray] | None = None, only_task_states: bool = False,
 ) -> OfflineData:
     """Relabel ``size`` random transitions of the prior buffer (all usable ones if there are fewer).
 
     Rows whose stored reward inputs are incomplete (expert data without simulator state) are left
     out, so every offline reward comes from the same inputs an online step would give. With
-    ``task_states`` (``TaskSpec.task_states``) so are rows that start where the task's episodes cannot
-    be, and a row that ends outside counts as terminal, as the task's own step would. Buffer actions
-    are in env units; the actor and psi work in [-1, 1], so they are rescaled here once.
+    ``task_states`` (``TaskSpec.task_states``) each row is marked by whether it starts where the task's
+    episodes can be (``OfflineData.in_task``, for the in-task skill fit that is reported); with
+    ``only_task_states`` too, the other rows are left out and a row that ends outside counts as
+    terminal, as the task's own step would. Buffer actions are in env units; the actor and psi work
+    in [-1, 1], so they are rescaled here once.
     """
     buffer = prior.buffer
     usable = np.flatnonzero(buffer.complete_mask(reward.input_keys))
@@ -54,7 +57,7 @@ def relabel_prior(
             "no transition in the prior's buffer has every input this reward reads; "
             "pretrain with a buffer that stores them (RND exploration does)"
         )
-    if task_states is not None:
+    if task_states is not None and only_task_states:
         usable = usable[_task_rows(task_states, buffer.observations)[usable]]
         if usable.size == 0:
             raise ForgeError("no transition in the prior's buffer starts in a state this task's episodes can be in "
@@ -68,15 +71,20 @@ def relabel_prior(
     next_obs = as_t(next_rows)
     phi_next = prior.features_of(next_obs)
     terminated = np.asarray(buffer.terminated[idx], dtype=bool).reshape(-1)
+    obs_rows = buffer.observations[idx]
+    in_task = None
     if task_states is not None:
-        terminated = terminated | ~_task_rows(task_states, next_rows)
+        in_task = torch.as_tensor(_task_rows(task_states, obs_rows), device=device)
+        if only_task_states:
+            terminated = terminated | ~_task_rows(task_states, next_rows)
     return OfflineData(
-        obs=as_t(buffer.observations[idx]),
+        obs=as_t(obs_rows),
         action=as_t(scale.from_env(buffer.actions[idx])).clamp_(-1.0, 1.0),
         next_obs=next_obs,
         phi_next=phi_next,
         reward=as_t(rewards).reshape(-1),
         not_done=1.0 - as_t(terminated),
+        in_task=in_task,
     )
 
 

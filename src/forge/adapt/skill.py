@@ -93,6 +93,31 @@ def refit_skill(fit: SkillFit, extra_features: torch.Tensor, extra_rewards: torc
                     r_sum=r_sum, r_sq_sum=r_sq_sum, intercept=fit.intercept, bias=float(sol[d]) if fit.intercept else 0.0)
 
 
+def skill_r2(fit: SkillFit, features: torch.Tensor, rewards: torch.Tensor) -> float | None:
+    """R^2 of ``fit``'s skill (and intercept) over other rows than those it was fitted on: how much of
+    the reward's variance there ``phi~^T z* + b`` explains (None with fewer than two rows or constant rewards)."""
+    phi, r = _as64(features, rewards)
+    if r.shape[0] < 2:
+        return None
+    residual = r - (phi @ fit.z.to(torch.float64) + fit.bias)
+    sst = float(((r - r.mean()) ** 2).sum())
+    return 1.0 - float((residual**2).sum()) / sst if sst > 1e-12 else None
+
+
+def task_state_fit(fit: SkillFit, features: torch.Tensor, rewards: torch.Tensor, in_task: torch.Tensor,
+                   ridge: float) -> dict[str, float | int | None]:
+    """The skill fit seen from the rows that start in the task's own states (``in_task``): how many they
+    are, the R^2 of ``fit`` over them, and the R^2 a fit on them alone reaches. A prior's buffer covers
+    states some of its tasks never visit (a humanoid on the floor), and the R^2 over every row then says
+    more about those states than about the task's; these two say how well the features express the
+    reward where the task's episodes are, and how much of that the skill in use keeps."""
+    rows = int(in_task.sum())
+    phi, r = features[in_task], rewards[in_task]
+    alone = fit_skill(phi, r, ridge, intercept=fit.intercept) if rows >= 2 else None
+    return {"task_rows": rows, "r2_task_states": skill_r2(fit, phi, r),
+            "r2_task_fit": alone.r2 if alone is not None and alone.r_sq_sum - alone.r_sum**2 / rows > 1e-12 else None}
+
+
 def _as64(features: torch.Tensor, rewards: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     phi = features.to(torch.float64)
     r = rewards.to(torch.float64).reshape(-1)

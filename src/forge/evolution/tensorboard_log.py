@@ -27,6 +27,8 @@ FORGE_CURVE_TAGS = {"psi_loss": "loss/psi", "residual_loss": "loss/residual", "a
                     "q_td_error": "loss/q_td_error", "steps_per_s": "speed/env_steps_per_s"}
 SAC_CHUNK_TAGS = {"actor_loss": "loss/actor", "critic_loss": "loss/critic", "ent_coef": "sac/ent_coef",
                   "mean_episode_return": "episode/mean_return"}
+SKILL_FIT_TAGS = ("r2", "z_norm", "bias", "r2_task_states", "r2_task_fit")  # as skill/<name>; the last two where
+# the task names its own states (TaskSpec.task_states)
 
 
 def candidate_scalars(metrics: Mapping[str, Any], fitness: float | None, env_steps: int) -> list[Scalar]:
@@ -39,7 +41,7 @@ def candidate_scalars(metrics: Mapping[str, Any], fitness: float | None, env_ste
             out.append(("episode/return", float(ep["return"]), int(ep["env_steps"])))
     for fit in metrics.get("skill_fits") or []:
         step = int(fit.get("env_steps", 0))
-        out += [(f"skill/{k}", float(fit[k]), step) for k in ("r2", "z_norm", "bias") if fit.get(k) is not None]
+        out += [(f"skill/{k}", float(fit[k]), step) for k in SKILL_FIT_TAGS if fit.get(k) is not None]
     for row in metrics.get("chunks") or []:
         out += _row(row, SAC_CHUNK_TAGS)
     if fitness is not None:
