@@ -220,3 +220,38 @@ def test_a_restart_begins_at_least_restart_margin_steps_before_its_episode_s_fal
     with pytest.raises(ConfigError, match="explore.restart_margin"):
         PriorConfig().replace(**{"explore.restart_margin": -1})
     assert PriorConfig.from_dict({"seed": 3}).explore.restart_margin == 10  # as priors before it were made
+
+
+def test_restarts_from_the_oldest_state_extend_the_longest_run_and_resume_to_the_same_buffer(
+        tmp_path, monkeypatch, signals_restored):  # noqa: F811
+    """``explore.restart_pick="oldest"`` begins a restart at the stored state reached after the most steps
+    since a reset. The cheetah never falls, so with 50-step episodes and a pool that covers the buffer
+    the first restart continues one of the random-phase episodes (all as old) from its last state and
+    every later one the episode before it: the run grows by 50 an episode."""
+    cfg = tiny_config(**{"explore.restart_prob": 1.0, "explore.restart_pool": 4096, "explore.episode_steps": 50,
+                         "explore.restart_pick": "oldest"})
+    reference, summary = explore("cheetah", cfg, progress=False, device="cpu")
+    episodes = reference.episodes()
+    assert summary["episodes"] == 12 and summary["restarts"] == 6  # six random-phase episodes, then restarts
+    ends = reference.next_observations[[ep.stop - 1 for ep in episodes[:6]]]
+    assert np.all(ends == reference.observations[episodes[6].start], axis=1).any()
+    for before, ep in zip(episodes[6:], episodes[7:]):
+        assert np.array_equal(reference.observations[ep.start], reference.next_observations[before.stop - 1])
+    assert summary["longest_run"] == 50 * 7  # the last random-phase episode and six continuations of it
+    novel, _ = explore("cheetah", cfg.replace(**{"explore.restart_pick": "novel"}), progress=False, device="cpu")
+    assert not np.array_equal(novel.observations, reference.observations)
+
+    def crash():
+        raise RuntimeError("the machine went away")
+
+    directory = tmp_path / "partial"
+    during_episode(monkeypatch, 9, crash)
+    with pytest.raises(RuntimeError):
+        explore("cheetah", cfg, progress=False, device="cpu", checkpoint_dir=directory, checkpoint_every=100)
+    monkeypatch.undo()
+    resumed, again = explore("cheetah", cfg, progress=False, device="cpu", checkpoint_dir=directory)
+    same_buffers(resumed, reference)
+    assert again["longest_run"] == summary["longest_run"]
+    with pytest.raises(ConfigError, match="explore.restart_pick must be one of novel, oldest, got 'young'"):
+        PriorConfig().replace(**{"explore.restart_pick": "young"})
+    assert PriorConfig.from_dict({"seed": 3}).explore.restart_pick == "novel"  # as priors before it were made

@@ -63,6 +63,10 @@ class RNDConfig:
             raise ConfigError("rnd.hidden and rnd.out must be >= 1 and rnd.obs_clip positive")
 
 
+RESTART_PICKS = ("novel", "oldest")
+"""How a restart chooses among its pool of stored states (``explore.restart_pick``, docs/prior.md)."""
+
+
 @dataclass(frozen=True)
 class ExploreConfig:
     """The exploration agent and loop (``explore.*``): TD3 on RND novelty, episode by episode."""
@@ -78,7 +82,8 @@ class ExploreConfig:
     episode_steps: int = 0  # cut exploration episodes after this many steps (0 -> the env's own length)
     truncate_stuck: int = 1  # 1: cut an episode where the embodiment says it is stuck (an upside-down cheetah); 0: never
     restart_prob: float = 0.0  # chance an episode (after seed_steps) starts from a stored state instead of a reset
-    restart_pool: int = 256  # stored states drawn for a restart; the most novel one is where the episode starts
+    restart_pool: int = 256  # stored states drawn for a restart; the one restart_pick prefers is where the episode starts
+    restart_pick: str = "novel"  # "novel": the most novel of the pool (RND error); "oldest": the one longest up since a reset
     restart_margin: int = 10  # a restart begins only at a state this many steps or more before its episode's fall
     novelty_cut_steps: int = 0  # cut an episode once its last N states were all familiar (0: never)
     novelty_cut_frac: float = 0.25  # "familiar": mean novelty of those N below this fraction of the recent mean
@@ -98,6 +103,8 @@ class ExploreConfig:
             raise ConfigError(f"explore.restart_prob must lie in [0, 1], got {self.restart_prob}")
         if self.restart_pool < 1 or self.novelty_cut_steps < 0 or self.restart_margin < 0:
             raise ConfigError("explore.restart_pool must be >= 1, explore.restart_margin and explore.novelty_cut_steps >= 0")
+        if self.restart_pick not in RESTART_PICKS:
+            raise ConfigError(f"explore.restart_pick must be one of {', '.join(RESTART_PICKS)}, got {self.restart_pick!r}")
         if self.alive_bonus < 0:
             raise ConfigError(f"explore.alive_bonus must be >= 0, got {self.alive_bonus}")
         if not 0.0 < self.novelty_cut_frac < 1.0:
@@ -265,7 +272,8 @@ BEFORE_KEYS_EXISTED: dict[str, Any] = {"explore.episode_steps": 0, "explore.trun
                                         "phi.bound_targets": 0, "phi.loss": "mse", "explore.restart_prob": 0.0,
                                         "explore.restart_pool": 256, "explore.novelty_cut_steps": 0,
                                         "explore.novelty_cut_frac": 0.25, "explore.alive_bonus": 0.0,
-                                        "explore.task_termination": 0, "explore.restart_margin": 10}
+                                        "explore.task_termination": 0, "explore.restart_margin": 10,
+                                        "explore.restart_pick": "novel"}
 """How a prior was made before these settings were recorded (its directory lacks them)."""
 
 

@@ -109,6 +109,7 @@ class _Exploration:
         self.chunks = self.episodes_saved = 0
         self.restarts = self.novelty_cuts = 0
         self.episode_kinds: list[str] = []  # per episode, which exploration env made it (see env_kind)
+        self.start_ages: list[int] = []  # per episode, steps since a reset at its first state (0 unless restarted)
         self.physics: PhysicsState | None = None
         self.snapshots: np.ndarray | None = None  # (cap, qpos + qvel) after each step, kept only for restarts
 
@@ -163,9 +164,9 @@ class _Exploration:
         step, recent_reward = self.step, self.recent_reward
         centre, half = unit_action_scale(env.action_space)
         obs, _ = env.reset(seed=config.seed + self.episode)
-        kind = env_kind(env)
+        kind, start_age = env_kind(env), 0
         if config.explore.restart_prob > 0 and step >= config.explore.seed_steps and rng.random() < config.explore.restart_prob:
-            obs = self._restart(env, obs, step, kind)
+            obs, start_age = self._restart(env, obs, step, kind)
         cut_steps, novelty = config.explore.novelty_cut_steps, []
         rows: list[dict[str, np.ndarray]] = []
         o_list, a_list, n_list, term, trunc = [], [], [], [], []
@@ -221,6 +222,7 @@ class _Exploration:
                              stack_rows(rows, self.reader.shapes), "rnd")
         self.step, self.recent_reward = step, recent_reward
         self.episode_kinds.append(kind)
+        self.start_ages.append(start_age)
         self.episode += 1
 
     # ------------------------------------------------------------------ restarts
@@ -235,14 +237,19 @@ class _Exploration:
         if self.snapshots is None:
             self.snapshots = np.zeros((max(self.total, 1), physics.size), dtype=np.float64)
 
-    def _restart(self, env: Any, obs: np.ndarray, step: int, kind: str) -> np.ndarray:
-        """Put ``env`` in the most novel of ``explore.restart_pool`` stored states (drawn uniformly among
-        the steps so far, less those within ``explore.restart_margin`` steps of the fall that ended their
-        own episode: a body already falling would only fall again, and less those another kind of
-        exploration env made: the humanoid's supine states would end an upright episode at its first
-        step) and return its observation; ``obs``, the reset's, when no stored state qualifies."""
+    def _restart(self, env: Any, obs: np.ndarray, step: int, kind: str) -> tuple[np.ndarray, int]:
+        """Put ``env`` in one of ``explore.restart_pool`` stored states (drawn uniformly among the steps so
+        far, less those within ``explore.restart_margin`` steps of the fall that ended their own episode:
+        a body already falling would only fall again, and less those another kind of exploration env
+        made: the humanoid's supine states would end an upright episode at its first step) and return its
+        observation and age; ``obs`` and 0, the reset's, when no stored state qualifies.
+
+        ``explore.restart_pick`` says which of the pool: ``"novel"``, the one RND finds least familiar;
+        ``"oldest"``, the one the body reached after the most steps since a reset, counting the steps of
+        the episodes it was restarted from (so each restart extends the longest run of not falling the
+        buffer holds, in the spirit of Go-Explore's return-then-explore)."""
         if step == 0:  # nothing stored yet (explore.seed_steps=0)
-            return obs
+            return obs, 0
         pool = self.rng.integers(0, step, int(self.cfg.explore.restart_pool))
         starts = np.asarray(self.buf.episode_starts)
         if len(set(self.episode_kinds)) > 1:
@@ -251,14 +258,19 @@ class _Exploration:
         last = np.append(starts[1:], step) - 1  # each stored episode's last step
         fell = self.nd_t[torch.as_tensor(last, device=self.device)].cpu().numpy() == 0  # it ended in a termination
         episode = np.searchsorted(starts, pool, side="right") - 1
-        pool = pool[~fell[episode] | (last[episode] - pool >= self.cfg.explore.restart_margin)]
+        keep = ~fell[episode] | (last[episode] - pool >= self.cfg.explore.restart_margin)
+        pool, episode = pool[keep], episode[keep]
         if len(pool) == 0:
-            return obs
-        novelty = self.rnd.reward(self.nxt_t[torch.as_tensor(pool, device=self.device)]).cpu().numpy()
-        chosen = int(pool[int(np.argmax(novelty))])
+            return obs, 0
+        ages = np.asarray(self.start_ages, dtype=np.int64)[episode] + (pool - starts[episode]) + 1
+        if self.cfg.explore.restart_pick == "oldest":
+            best = int(np.argmax(ages))
+        else:
+            best = int(np.argmax(self.rnd.reward(self.nxt_t[torch.as_tensor(pool, device=self.device)]).cpu().numpy()))
+        chosen = int(pool[best])
         self.physics.restore(env, self.snapshots[chosen])  # type: ignore[union-attr,index]
         self.restarts += 1
-        return self.nxt_t[chosen].cpu().numpy()
+        return self.nxt_t[chosen].cpu().numpy(), int(ages[best])
 
     def summary(self) -> dict[str, Any]:
         wall = self.wall_s
@@ -272,6 +284,8 @@ class _Exploration:
         }
         if self.cfg.explore.restart_prob > 0:
             out["restarts"] = self.restarts
+            lengths = np.diff([*self.buf.episode_starts, self.step])
+            out["longest_run"] = int(max(np.asarray(self.start_ages) + lengths, default=0))  # steps since a reset
         if self.cfg.explore.novelty_cut_steps:
             out["novelty_cuts"] = self.novelty_cuts
         self.buf.meta["explore"] = out
@@ -298,7 +312,7 @@ class _Exploration:
             "config": self.settings(),
             "step": self.step, "episode": self.episode, "chunks": self.chunks, "wall_s": self.wall_s,
             "recent_reward": list(self.recent_reward), "restarts": self.restarts, "novelty_cuts": self.novelty_cuts,
-            "episode_kinds": list(self.episode_kinds),
+            "episode_kinds": list(self.episode_kinds), "start_ages": list(self.start_ages),
             "numpy_rng": json.dumps(self.rng.bit_generator.state),
             "torch_rng": torch.get_rng_state(),
             "cuda_rng": torch.cuda.get_rng_state(self.device) if self.device.startswith("cuda") else None,
@@ -358,3 +372,5 @@ class _Exploration:
         self.restarts, self.novelty_cuts = int(saved.get("restarts", 0)), int(saved.get("novelty_cuts", 0))
         # a checkpoint from before kinds were recorded: its episodes may be restored into any env, as then
         self.episode_kinds = [str(k) for k in saved.get("episode_kinds", [""] * self.episode)]
+        # a checkpoint from before ages were recorded: its restarted episodes count from their first state
+        self.start_ages = [int(a) for a in saved.get("start_ages", [0] * self.episode)]
