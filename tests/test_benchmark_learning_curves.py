@@ -104,6 +104,8 @@ def test_a_cell_records_the_settings_it_ran_with_as_resolved_for_its_task(lc, ti
     result = json.loads(lc.run_cell(cell))
     assert result["settings"] == lc.cell_settings(cell, get_task("cheetah-run"))
     assert result["settings"]["relabel_size"] == 500 and result["settings"]["keep_best_window"] == 0
+    fit = result["skill_fit"]  # the cheetah names no states of its own, so only the fit over every row
+    assert fit["rows"] == 500 and fit["r2"] == result["skill_r2"] and "r2_task_states" not in fit
     walker = lc.Cell("walker2d_reward", "fresh", 0, "/p/prior", (0, 200), 1, (), "walker2d-distance",
                      str(EXAMPLES / "walker2d_reward.py"), (str(EXAMPLES / "walker2d.py"),))
     falls = lc.cell_settings(walker, lc.cell_task(walker))  # the walker can fall: the preset probes there
