@@ -15,6 +15,22 @@ from forge.prior.physics import physics_state_of
 from test_prior_resume import during_episode, same_buffers, signals_restored, tiny_config  # noqa: F401
 
 
+def _killed_and_resumed(cfg, reference, tmp_path, monkeypatch) -> dict:
+    """Explore under ``cfg`` with checkpoints, crash as episode 9 starts, continue from the directory and
+    check the buffer is ``reference``'s; return the resumed run's summary."""
+    def crash():
+        raise RuntimeError("the machine went away")
+
+    directory = tmp_path / "partial"
+    during_episode(monkeypatch, 9, crash)
+    with pytest.raises(RuntimeError):
+        explore("cheetah", cfg, progress=False, device="cpu", checkpoint_dir=directory, checkpoint_every=100)
+    monkeypatch.undo()
+    resumed, summary = explore("cheetah", cfg, progress=False, device="cpu", checkpoint_dir=directory)
+    same_buffers(resumed, reference)
+    return summary
+
+
 def test_a_mujoco_state_saved_and_set_gives_the_same_observation_and_future():
     env = gym.make("HalfCheetah-v5")
     physics = physics_state_of(env)
@@ -54,17 +70,7 @@ def test_restarts_begin_episodes_at_stored_states_and_resume_to_the_same_buffer(
     for ep in episodes[:6]:
         first = reference.observations[ep.start]
         assert not np.any(np.all(np.isclose(stored[: ep.start], first, atol=1e-6), axis=1))
-
-    def crash():
-        raise RuntimeError("the machine went away")
-
-    directory = tmp_path / "partial"
-    during_episode(monkeypatch, 9, crash)
-    with pytest.raises(RuntimeError):
-        explore("cheetah", cfg, progress=False, device="cpu", checkpoint_dir=directory, checkpoint_every=100)
-    monkeypatch.undo()
-    resumed, again = explore("cheetah", cfg, progress=False, device="cpu", checkpoint_dir=directory)
-    same_buffers(resumed, reference)
+    again = _killed_and_resumed(cfg, reference, tmp_path, monkeypatch)
     assert again["restarts"] == summary["restarts"]
 
 
@@ -240,17 +246,7 @@ def test_restarts_from_the_oldest_state_extend_the_longest_run_and_resume_to_the
     assert summary["longest_run"] == 50 * 7  # the last random-phase episode and six continuations of it
     novel, _ = explore("cheetah", cfg.replace(**{"explore.restart_pick": "novel"}), progress=False, device="cpu")
     assert not np.array_equal(novel.observations, reference.observations)
-
-    def crash():
-        raise RuntimeError("the machine went away")
-
-    directory = tmp_path / "partial"
-    during_episode(monkeypatch, 9, crash)
-    with pytest.raises(RuntimeError):
-        explore("cheetah", cfg, progress=False, device="cpu", checkpoint_dir=directory, checkpoint_every=100)
-    monkeypatch.undo()
-    resumed, again = explore("cheetah", cfg, progress=False, device="cpu", checkpoint_dir=directory)
-    same_buffers(resumed, reference)
+    again = _killed_and_resumed(cfg, reference, tmp_path, monkeypatch)
     assert again["longest_run"] == summary["longest_run"]
     with pytest.raises(ConfigError, match="explore.restart_pick must be one of novel, oldest, got 'young'"):
         PriorConfig().replace(**{"explore.restart_pick": "young"})
