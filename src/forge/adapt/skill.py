@@ -115,7 +115,7 @@ def task_state_fit(fit: SkillFit, features: torch.Tensor, rewards: torch.Tensor,
     phi, r = features[in_task], rewards[in_task]
     alone = fit_skill(phi, r, ridge, intercept=fit.intercept) if rows >= 2 else None
     return {"task_rows": rows, "r2_task_states": skill_r2(fit, phi, r),
-            "r2_task_fit": alone.r2 if alone is not None and alone.r_sq_sum - alone.r_sum**2 / rows > 1e-12 else None}
+            "r2_task_fit": skill_r2(alone, phi, r) if alone is not None else None}
 
 
 def _as64(features: torch.Tensor, rewards: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
