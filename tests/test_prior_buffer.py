@@ -137,14 +137,16 @@ def test_coverage_counts_successes_per_source():
     episode(door, [0.2, 1.0, 1.36], "expert")
     episode(door, [0.2, 1.2, 1.34], "expert")
     rep = coverage(door, "adroit")["sources"]
-    assert rep["rnd"] == {"episodes": 1, "transitions": 3, "successes": 0, "max_door_hinge": pytest.approx(0.45)}
+    assert rep["rnd"] == {"episodes": 1, "transitions": 3, "terminated": 0, "successes": 0,
+                          "max_door_hinge": pytest.approx(0.45)}
     assert rep["expert"]["successes"] == 1 and rep["all"]["successes"] == 1
     assert rep["all"]["max_door_hinge"] == pytest.approx(1.36)
 
     hum = EpisodeBuffer(376, 17)
-    for start, peak in ((1.4, 1.4), (0.15, 1.3), (0.15, 0.9)):  # upright start, stood up, did not
+    for start, peak, fell in ((1.4, 1.4, False), (0.15, 1.3, False), (0.15, 0.9, True)):  # upright start, stood up, did not
         obs = np.zeros((3, 376), np.float32)
         obs[:, 0] = [start, peak, peak]
-        hum.add_episode(obs, np.zeros((3, 17)), obs, False, True)
+        hum.add_episode(obs, np.zeros((3, 17)), obs, np.array([False, False, fell]), np.array([False, False, not fell]))
     rep = coverage(hum, "humanoid")["sources"]["all"]
     assert rep["successes"] == 1 and rep["max_torso_height"] == pytest.approx(1.4)
+    assert rep["terminated"] == 1  # the episode that ended by the env's own termination

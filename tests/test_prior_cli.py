@@ -85,8 +85,11 @@ def test_coverage_json_and_table(cheetah_prior):
     rep = json.loads(res.output)
     assert rep["sources"]["all"]["episodes"] == 2 and rep["sources"]["rnd"]["transitions"] == 2000
     assert rep["sources"]["all"]["successes"] is None and rep["sources"]["all"]["max_forward_velocity"] > 0
+    assert rep["sources"]["all"]["terminated"] == 0  # the cheetah never falls
+    assert rep["exploration"]["env_steps"] == 2000 and rep["exploration"]["episodes"] == 2
     res = invoke("coverage", str(cheetah_prior))
-    assert res.exit_code == 0 and "max_forward_velocity" in res.output
+    assert res.exit_code == 0 and "max_forward_velocity" in res.output and "ended" in res.output
+    assert "exploration: 2,000 env steps in 2 episodes" in res.output
 
 
 def test_rnd_plus_expert_from_npz(tmp_path):
@@ -124,3 +127,16 @@ def test_unknown_embodiment_and_missing_prior(tmp_path):
     assert res.exit_code == 2 and "unknown embodiment" in res.output
     res = invoke("coverage", str(tmp_path / "none"))
     assert res.exit_code == 2 and "forge pretrain" in res.output
+
+
+def test_the_exploration_line_names_restarts_and_cuts_only_where_they_were_on():
+    from forge.prior.coverage import exploration_line
+
+    plain = {"env_steps": 30000, "episodes": 446, "wall_time_s": 450.0}
+    assert exploration_line(plain) == "exploration: 30,000 env steps in 446 episodes (7.5 min)"
+    both = dict(plain, restarts=196, longest_run=5562, novelty_cuts=3)
+    assert exploration_line(both) == ("exploration: 30,000 env steps in 446 episodes (7.5 min); 196 restarts from "
+                                      "stored states, longest run since a reset 5,562 steps; 3 episodes cut by novelty")
+    older = dict(plain, restarts=187)  # restarts from before the longest run was recorded
+    assert exploration_line(older).endswith("; 187 restarts from stored states")
+    assert exploration_line(None).startswith("exploration: no summary recorded")

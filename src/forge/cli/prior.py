@@ -79,7 +79,7 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         from forge.adapt.body_settings import read_body_settings, settings_line
-        from forge.prior.coverage import health_line, prior_coverage
+        from forge.prior.coverage import exploration_line, health_line, prior_coverage
 
         report = guard(lambda: prior_coverage(prior))
         body = guard(lambda: read_body_settings(prior))
@@ -88,13 +88,15 @@ def register(app: typer.Typer) -> None:
             print(json.dumps(report, indent=2))
             return
         rows = report["sources"]
-        extra = [k for k in next(iter(rows.values())) if k not in ("episodes", "transitions", "successes")]
+        base = ("episodes", "transitions", "terminated", "successes")
+        extra = [k for k in next(iter(rows.values())) if k not in base]
         table = Table(title=f"buffer coverage: {report['embodiment']} ({report.get('buffer_variant')})")
-        for col in ("buffer", "episodes", "transitions", "successes", *extra):
-            table.add_column(col)
+        for col in ("buffer", *base, *extra):  # "terminated" shown as "ended", so the table fits 80 columns
+            table.add_column("ended" if col == "terminated" else col)
         for name, row in rows.items():
             table.add_row(name, *[("-" if row[c] is None else f"{row[c]:.3f}" if isinstance(row[c], float) else str(row[c]))
-                                  for c in ("episodes", "transitions", "successes", *extra)])
+                                  for c in (*base, *extra)])
         out.print(table)
+        out.print(exploration_line(report.get("exploration")), highlight=False)
         out.print(health_line(report.get("health")), highlight=False)
         out.print(settings_line(body), highlight=False)

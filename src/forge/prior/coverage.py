@@ -56,10 +56,12 @@ def coverage(buffer: EpisodeBuffer, embodiment: str) -> dict[str, Any]:
     eps = buffer.episodes()
     sources = np.asarray([e.source for e in eps])
     lengths = np.asarray([e.length for e in eps], np.int64)
+    ended = np.asarray([bool(buffer.terminated[e.stop - 1]) for e in eps], bool)  # by the env: a fall, a goal
     rows: dict[str, dict[str, Any]] = {}
     for name in [*sorted(set(sources.tolist())), "all"]:
         sel = np.ones(len(eps), bool) if name == "all" else sources == name
-        row: dict[str, Any] = {"episodes": int(sel.sum()), "transitions": int(lengths[sel].sum())}
+        row: dict[str, Any] = {"episodes": int(sel.sum()), "transitions": int(lengths[sel].sum()),
+                               "terminated": int(ended[sel].sum())}
         row["successes"] = None if success is None else int(success[sel].sum())
         for k, v in extremes.items():
             row[k] = float(v[sel].max()) if sel.any() else None
@@ -83,7 +85,25 @@ def prior_coverage(prior_dir: str | Path) -> dict[str, Any]:
     out["prior"] = str(prior_dir)
     out["buffer_variant"] = m.get("buffer_variant")
     out["health"] = m.get("health")  # None: made before pretraining checked its own health
+    out["exploration"] = buf.meta.get("explore")  # the exploration's summary; None for a buffer without one
     return out
+
+
+def exploration_line(summary: dict[str, Any] | None) -> str:
+    """One line on how the RND exploration went (``forge coverage`` prints it under the table): its
+    steps and episodes, and what its restarts and novelty cuts did where they were on."""
+    if not summary:
+        return "exploration: no summary recorded (a buffer from demonstrations only, or an older prior)"
+    facts = [f"{summary['env_steps']:,} env steps in {summary['episodes']:,} episodes"]
+    if summary.get("wall_time_s"):
+        facts[0] += f" ({summary['wall_time_s'] / 60:.1f} min)"
+    if "restarts" in summary:
+        longest = summary.get("longest_run")
+        facts.append(f"{summary['restarts']:,} restarts from stored states"
+                     + (f", longest run since a reset {longest:,} steps" if longest is not None else ""))
+    if "novelty_cuts" in summary:
+        facts.append(f"{summary['novelty_cuts']:,} episodes cut by novelty")
+    return "exploration: " + "; ".join(facts)
 
 
 def health_line(health: dict[str, Any] | None) -> str:
