@@ -73,8 +73,9 @@ def relabel_prior(
     terminated = np.asarray(buffer.terminated[idx], dtype=bool).reshape(-1)
     obs_rows = buffer.observations[idx]
     in_task = None
-    if task_states is not None:
-        in_task = torch.as_tensor(_task_rows(task_states, obs_rows), device=device)
+    if task_states is not None:  # under only_task_states every chosen row starts inside already
+        inside = np.ones(len(idx), bool) if only_task_states else _task_rows(task_states, obs_rows)
+        in_task = torch.as_tensor(inside, device=device)
         if only_task_states:
             terminated = terminated | ~_task_rows(task_states, next_rows)
     return OfflineData(

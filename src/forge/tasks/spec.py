@@ -68,9 +68,10 @@ class TaskSpec:
     task_states: Callable[[np.ndarray], np.ndarray] | None = None
     """Which observations (rows of a batch) an episode of this task can be in, as booleans, for a task
     whose body's prior covers more: the humanoid's buffer holds the supine and fallen states its standup
-    task needs, and ``humanoid-locomotion`` ends as soon as the torso is below 1 m. Fine-tuning relabels
-    only prior rows that start inside and counts a row that leaves as the end of an episode
-    (``AdaptConfig.relabel_task_states``). None: every state is one the task can be in."""
+    task needs, and ``humanoid-locomotion`` ends as soon as the torso is below 1 m. Fine-tuning reports
+    the skill fit over the prior rows that start inside, and with ``AdaptConfig.relabel_task_states``
+    relabels only those and counts a row that leaves as the end of an episode. None: every state is
+    one the task can be in."""
 
     @property
     def reward_input_names(self) -> tuple[str, ...]:
