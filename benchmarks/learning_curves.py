@@ -75,6 +75,7 @@ class Mark:
     held_pose: int | None = None  # evaluation episodes that held a pose (measured against the prior's buffer)
     kept_from: int | None = None  # keep_best_window: env steps of the earlier copy scored here (None: the current)
     current_fitness: float | None = None  # with kept_from: what the current networks, which it replaced, score
+    episode_fitness: list[float] | None = None  # each evaluation episode's fitness (episode i starts from seed 10,000 + i)
 
 
 @dataclass
@@ -191,7 +192,7 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
         current = None if kept is None else evaluate(task, holder["current"](), cell.eval_episodes, seed=10_000).fitness
         done = time.perf_counter()
         result.marks.append(Mark(steps, ev.fitness, ev.mean_length, t - clock["t0"] - clock["eval"], held, kept,
-                                 current))
+                                 current, list(ev.episode_fitness)))
         clock["eval"] += done - t
 
     def on_step(n: int) -> None:

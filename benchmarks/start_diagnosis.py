@@ -16,11 +16,16 @@ and prior:
 5. ``pushes``: return and fitness when every action moves a step of the given length along that
    critic's dQ/da, the direction the fine-tuned actor climbs: does it raise the reward, the fitness,
    or one without the other?
+6. ``probes``: the start's probe score (the first ``keep_best_probe_steps`` deterministic steps, as the
+   probing keeper scores a copy) from the probe start of each of ``--probe-seeds`` fine-tuning seeds:
+   their spread is one probe's noise, the size of a ``keep_best_margin`` (docs/adapt.md).
 
 Usage (what benchmarks/RESULTS.md records):
 
     python benchmarks/start_diagnosis.py --task-file examples/ant.py --task ant-distance \\
         --reward-file examples/ant_reward.py --prior P --set skill_intercept=true --out ant-start.json
+    python benchmarks/start_diagnosis.py --task humanoid-locomotion --task-option fitness_horizon=full \\
+        --reward forward_alive --prior P --probe-seeds 20 --out humanoid-start.json
 
 The JSON goes to ``--out`` (written atomically); a short summary is printed. One torch thread.
 """
@@ -135,8 +140,29 @@ def refit_turn(prior, task, reward, config, steps: int, episodes: int, seed: int
             "degrees": math.degrees(math.acos(max(-1.0, min(1.0, cosine)))), **summary(describe(task, reward, eps))}
 
 
+def probe_spread(task, policy, steps: int, seeds: int) -> dict[str, Any]:
+    """The policy's probe score from the probe start of fine-tuning seeds 0 .. ``seeds`` - 1 (the keeper's
+    first probe of seed s starts from the env reset with seed s), over its first ``steps`` steps (0: the
+    whole episode), scored by the task's fitness as a probe part is."""
+    from forge.tasks.rollout import run_episode
+
+    env = task.make_env()
+    scores, lengths = [], []
+    try:
+        for s in range(seeds):
+            e = run_episode(task, env, policy, seed=s)
+            part = {k: v[:steps] for k, v in e.signals.items()} if steps else e.signals
+            scores.append(float(task.fitness(part)))
+            lengths.append(min(e.length, steps) if steps else e.length)
+    finally:
+        env.close()
+    return {"steps": steps, "scores": scores, "lengths": lengths, "mean": float(np.mean(scores)),
+            "std": float(np.std(scores, ddof=1)) if len(scores) > 1 else float("nan")}
+
+
 def diagnose(task, reward, prior, config, episodes: int, rotations: list[float], directions: int,
-             evaluate_steps: int, pushes: list[float], seed: int = 0, refit_steps: int = 0) -> dict[str, Any]:
+             evaluate_steps: int, pushes: list[float], seed: int = 0, refit_steps: int = 0,
+             probe_seeds: int = 0) -> dict[str, Any]:
     from forge.adapt.finetune import SFFineTuner
     from forge.adapt.policy import skill_policy
     from forge.tasks.rollout import rollout
@@ -148,6 +174,8 @@ def diagnose(task, reward, prior, config, episodes: int, rotations: list[float],
     out: dict[str, Any] = {"skill_r2": tuner.fit.r2, "settings": config.to_dict()}
     start = rollout(task, tuner.policy(), episodes, seed=EVAL_SEED)
     out["zero_shot"] = summary(describe(task, reward, start))
+    if probe_seeds:
+        out["probes"] = probe_spread(task, tuner.policy(), tuner.cfg.keep_best_probe_steps, probe_seeds)
     generator = torch.Generator().manual_seed(seed)
     out["rotations"] = []
     for degrees in rotations:
@@ -182,6 +210,10 @@ def print_summary(result: dict[str, Any]) -> None:
     if c.get("steps_compared"):
         print(f"critic after {c['evaluation_steps']} steps of policy evaluation: corr(Q, G) {c['correlation']:.2f} "
               f"(Q mean {c['q_mean']:.1f}, G mean {c['return_mean']:.1f}, {c['steps_compared']} steps)")
+    if "probes" in result:
+        p = result["probes"]
+        print(f"the start probed ({p['steps'] or 'whole'} steps) from {len(p['scores'])} fine-tuning seeds' starts: "
+              f"mean {p['mean']:.4f}, std {p['std']:.4f} (one probe's noise: a keep_best_margin of about that)")
     for p in result["pushes"]:
         effort = np.mean([e["mean_sq_action"] for e in p["episodes"]])
         print(f"actions pushed {p['step']:g} along dQ/da: return {p['return']:.1f}, fitness {p['fitness']:.2f}, "
@@ -192,6 +224,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", required=True, help="task name (built in, or registered by --task-file)")
     parser.add_argument("--task-file", dest="task_files", action="append", default=[])
+    parser.add_argument("--task-option", dest="task_options", action="append", default=[], metavar="KEY=VALUE",
+                        help="option of a built-in task, e.g. fitness_horizon=full")
     parser.add_argument("--reward-file", default=None, help="reward program file (default: --reward, a starter)")
     parser.add_argument("--reward", default=None, help="starter name of the task")
     parser.add_argument("--prior", required=True)
@@ -203,6 +237,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--refit-steps", type=int, default=2000, help="env steps of the refit measurement (0: none)")
     parser.add_argument("--evaluate-steps", type=int, default=5000, help="env steps of policy evaluation")
     parser.add_argument("--pushes", nargs="*", type=float, default=[0.05, 0.2, 0.5])
+    parser.add_argument("--probe-seeds", type=int, default=0,
+                        help="probe the start from this many fine-tuning seeds' probe starts (0: not measured)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="start_diagnosis.json")
     args = parser.parse_args(argv)
@@ -220,7 +256,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     try:
         for path in args.task_files:
             load_task_file(path)
-        task = get_task(args.task)
+        task = get_task(args.task, **dict(parse_assignment(item) for item in args.task_options))
         if args.reward_file:
             source = Path(args.reward_file).read_text()
         elif args.reward:
@@ -233,7 +269,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     except (ForgeError, OSError) as exc:
         raise SystemExit(str(exc)) from None
     result = diagnose(task, reward, prior, config, args.episodes, args.rotations, args.directions,
-                      args.evaluate_steps, args.pushes, args.seed, args.refit_steps)
+                      args.evaluate_steps, args.pushes, args.seed, args.refit_steps, args.probe_seeds)
     atomic_write_json(args.out, result)
     print_summary(result)
     return result

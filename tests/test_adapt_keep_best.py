@@ -99,6 +99,51 @@ def test_a_probe_part_scores_its_copy_and_the_best_probed_copy_is_returned_even_
     assert keeper.summary(keeper.choice())["probe_steps"] == 30
 
 
+def _probed(keeper: ProbingKeepBest, scores: list[float]) -> None:
+    """One whole-episode probe per score, every ``keeper.every`` env steps from 0 (window 1)."""
+    for i, score in enumerate(scores):
+        keeper.episode_started(i * keeper.every)
+        keeper.episode_ended(score)
+
+
+def test_a_margin_holds_the_start_until_a_copy_beats_it_by_more_than_the_margin():
+    scores = [0.047, 0.050, 0.056, 0.070, 0.075]
+    plain = ProbingKeepBest(1, 100, lambda: None)
+    _probed(plain, scores)
+    assert plain.choice().env_steps == 400  # without a margin the best score wins, however close
+
+    held = ProbingKeepBest(1, 100, lambda: None, margin=0.01)
+    _probed(held, scores[:3])
+    assert held.choice().env_steps == 0 and held.best_score == 0.047  # 0.050 and 0.056 are within 0.01
+    held.episode_started(300)
+    held.episode_ended(0.070)  # 0.023 above the start: it takes the start's place
+    assert held.choice().env_steps == 300
+    held.episode_started(400)
+    held.episode_ended(0.075)  # 0.005 above the copy held now, not above it by the margin
+    assert held.choice().env_steps == 300 and held.summary(held.choice())["margin"] == 0.01
+    assert held.summary(held.choice())["kept_score"] == 0.070 and held.summary(held.choice())["last_score"] == 0.075
+    assert "margin" not in plain.summary(plain.choice())
+    with pytest.raises(ValueError, match="margin must be 0 or more"):
+        ProbingKeepBest(1, 100, lambda: None, margin=-0.1)
+
+
+def test_a_margin_needs_a_probing_keeper_on_the_task():
+    with pytest.raises(ConfigError, match="keep_best_margin must be 0 or more"):
+        AdaptConfig(keep_best_margin=-1.0, keep_best_window=1, keep_best_probe_every=100)
+    with pytest.raises(ConfigError, match="keep_best_margin needs a probing keeper"):
+        AdaptConfig(keep_best_margin=0.01, keep_best_window=3)  # the noisy-window keeper has no probes
+    preset = AdaptConfig.from_preset("cpu", keep_best_margin=0.01)
+    falls = preset.for_task(get_task("humanoid-locomotion"))  # the preset's probing keeper, with the margin
+    assert (falls.keep_best_probe_every, falls.keep_best_margin) == (1000, 0.01)
+    with pytest.raises(ConfigError, match="'cheetah-run' cannot fall"):
+        preset.for_task(get_task("cheetah-run"))
+    with pytest.raises(ConfigError, match="the keeper set here does not probe"):
+        AdaptConfig.from_preset("cpu", keep_best_margin=0.01, keep_best_window=3).for_task(
+            get_task("humanoid-locomotion"))
+    own = AdaptConfig.from_preset("cpu", keep_best_margin=0.01, keep_best_window=1, keep_best_probe_every=500)
+    assert own.for_task(get_task("cheetah-run")) is own
+
+
 def _short_cheetah(scripted: list[float] | None = None, **fields: Any):
     """cheetah-run cut to 50-step episodes, whose fitness is read from a script, one value per episode
     (None: the task's own fitness); ``fields`` replace more of the task (``ends_on_fall=True``)."""
@@ -294,6 +339,20 @@ def test_the_final_probe_cuts_the_running_episode_and_can_return_the_networks_of
                      keep_best_probe_every=1000, keep_best_probe_steps=20)
     plain = without.train(130).metrics["keep_best"]
     assert [s["env_steps"] for s in plain["scores"]] == [0] and "final_probe_at" not in plain
+
+
+def test_with_a_margin_the_fine_tuning_returns_its_start_over_a_copy_not_far_enough_ahead(tiny_prior):
+    torch.set_num_threads(1)
+    tuner = _tuner(tiny_prior, _short_cheetah([1.0, 0.0, 0.0, 0.0, 4.0]), keep_best_window=1,
+                   keep_best_probe_every=1000, keep_best_probe_steps=20, keep_best_probe_final=True,
+                   keep_best_margin=3.5)
+    start_actor, start_action = _state(tuner.actor), tuner.policy()(tiny_prior.buffer.observations[7])
+    out = tuner.train(130)
+    keep = out.metrics["keep_best"]
+    assert [(s["env_steps"], s["score"]) for s in keep["scores"]] == [(0, 1.0), (110, 4.0)]  # as without it
+    assert keep["kept_from_env_steps"] == 0 and keep["margin"] == 3.5  # 4.0 is 3.0 ahead: the start stays
+    assert all(torch.equal(a, b) for a, b in zip(start_actor, out.actor.parameters()))
+    assert (tuner.returned_policy()(tiny_prior.buffer.observations[7]) == start_action).all()
 
 
 def test_the_final_probe_runs_its_parts_back_to_back_from_the_same_starts(tiny_prior):

@@ -75,6 +75,7 @@ def test_a_task_file_task_trains_from_scratch_on_its_own_reward_file(lc, start):
     assert result["key"] == cell.key() and [m["env_steps"] for m in result["marks"]] == [budget]
     mark = result["marks"][0]
     assert abs(mark["fitness"]) < 5.0 and 1 <= mark["mean_length"] <= 1000  # metres in one short episode
+    assert mark["episode_fitness"] == [mark["fitness"]]  # one evaluation episode: the mean is that episode
 
 
 def test_a_mark_that_returns_an_earlier_copy_scores_the_replaced_networks_too(lc, tiny_prior, tmp_path,

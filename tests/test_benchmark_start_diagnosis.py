@@ -41,7 +41,7 @@ def test_the_five_measurements_on_the_shipped_prior(sd, shipped_prior_dir, tmp_p
     result = sd.main(["--task", "cheetah-run", "--reward", "forward_velocity", "--prior", str(shipped_prior_dir),
                       "--set", "relabel_size=5000", "--episodes", "1", "--rotations", "3", "--directions", "1",
                       "--evaluate-steps", "300", "--refit-steps", "300", "--set", "refit_every=150",
-                      "--pushes", "0", "0.3", "--out", str(out)])
+                      "--pushes", "0", "0.3", "--probe-seeds", "2", "--out", str(out)])
     assert json.loads(out.read_text()) == json.loads(json.dumps(result))
     (zero_shot,) = result["zero_shot"]["episodes"]
     assert zero_shot["length"] == 1000
@@ -56,6 +56,29 @@ def test_the_five_measurements_on_the_shipped_prior(sd, shipped_prior_dir, tmp_p
     critic = result["critic"]
     assert critic["steps_compared"] == 1000 - sd.TRUNCATED_TAIL  # the cheetah's episode is truncated, not ended
     assert -1.0 <= critic["correlation"] <= 1.0
+    probes = result["probes"]  # the cheetah gets no probing keeper: a probe would be the whole episode
+    assert probes["steps"] == 0 and probes["lengths"] == [1000, 1000]
+    assert math.isclose(probes["std"], float(np.std(probes["scores"], ddof=1)))
+
+
+def test_a_probe_is_scored_on_its_first_steps_from_each_seeds_start(sd):
+    from forge.tasks import get_task
+    from forge.tasks.rollout import run_episode
+
+    task = get_task("cheetah-run")
+
+    def still(obs):
+        return np.zeros(6, dtype=np.float32)
+
+    spread = sd.probe_spread(task, still, steps=40, seeds=3)
+    env = task.make_env()
+    by_hand = []
+    for s in range(3):
+        e = run_episode(task, env, still, seed=s)
+        by_hand.append(float(np.mean(e.signals["x_velocity"][:40])))  # the cheetah's fitness: mean velocity
+    assert spread["lengths"] == [40, 40, 40] and np.allclose(spread["scores"], by_hand)
+    assert len(set(spread["scores"])) == 3  # three starts, three scores: the spread a margin is sized by
+    assert math.isclose(spread["mean"], float(np.mean(by_hand))) and spread["std"] > 0
 
 
 def test_a_missing_reward_is_a_clear_error(sd, shipped_prior_dir):

@@ -82,6 +82,7 @@ def test_an_empty_prior_directory_and_another_body(prior, tmp_path):
     ("budget=abc", "evolution.budget must be a whole number"),
     ("executor.timeout_s=-1", "executor.timeout_s must be positive"),
     ("propose_workers=0", "propose_workers must be at least 1"),
+    ("adapt.keep_best_margin=0.01", "task 'cheetah-run' cannot fall"),  # a margin with no probing keeper
 ])
 def test_a_setting_that_cannot_work_names_itself(prior, tmp_path, setting, needle):
     res, text, run = evolve(tmp_path, "--prior", str(prior), "--designer", "mutate", "--set", setting)

@@ -251,3 +251,37 @@ def test_restarts_from_the_oldest_state_extend_the_longest_run_and_resume_to_the
     with pytest.raises(ConfigError, match="explore.restart_pick must be one of novel, oldest, got 'young'"):
         PriorConfig().replace(**{"explore.restart_pick": "young"})
     assert PriorConfig.from_dict({"seed": 3}).explore.restart_pick == "novel"  # as priors before it were made
+
+
+def test_more_explorer_updates_per_step_train_the_explorer_and_not_the_novelty_model_more(tmp_path, monkeypatch,
+                                                                                         signals_restored):  # noqa: F811
+    from forge.prior.rnd import RND
+    from forge.prior.td3_explorer import TD3Explorer
+
+    def counted(cls, name):
+        original = getattr(cls, name)
+        calls = {"n": 0}
+
+        def wrapper(self, *args):
+            calls["n"] += 1
+            return original(self, *args)
+        monkeypatch.setattr(cls, name, wrapper)
+        return calls
+
+    runs = {}
+    for per_step in (1, 3):
+        agent, novelty = counted(TD3Explorer, "update"), counted(RND, "update")
+        runs[per_step] = explore("cheetah", tiny_config(**{"explore.updates_per_step": per_step,
+                                                           "explore.episode_steps": 50}), progress=False, device="cpu")[0]
+        monkeypatch.undo()
+        # the preset updates on every second step from the 300th (the last random one) to the 600th; the
+        # explorer from the first step after the random phase
+        assert novelty["n"] == 151 and agent["n"] == 150 * per_step
+    first_learned = runs[1].episodes()[6].start  # episodes of 50 steps: the seventh starts at step 300
+    assert np.array_equal(runs[1].actions[:first_learned], runs[3].actions[:first_learned])
+    assert not np.array_equal(runs[1].actions, runs[3].actions)
+    _killed_and_resumed(tiny_config(**{"explore.updates_per_step": 3, "explore.episode_steps": 50}), runs[3], tmp_path,
+                        monkeypatch)
+    with pytest.raises(ConfigError, match="updates_per_step"):
+        tiny_config(**{"explore.updates_per_step": 0})
+    assert PriorConfig.from_dict({"seed": 3}).explore.updates_per_step == 1  # as priors before it were made

@@ -120,6 +120,13 @@ class AdaptConfig:
     budget probe the networks of that moment (the running training episode is cut for it), so the
     networks trained after the last scheduled probe can be returned too; without it the newest copy
     a child can return is the one probed last, up to P env steps before the end."""
+    keep_best_margin: float = 0.0
+    """With ``keep_best_probe_every``: a later copy replaces the one held so far (the start, until one
+    replaces it) only when its probe scores more than this above the held one's, in the task fitness's
+    own units; 0: the best-scored copy, the newest of equal ones. One short probe ranks copies that
+    differ by less than its noise by chance; a margin of about that noise (the spread of one copy's
+    probe over starts) keeps a good start from being traded for a luckier probe (docs/adapt.md,
+    "A margin for the held copy")."""
     probe_on_falls: bool = False
     """FORGE learner, on a task whose episodes can end on a fall (``TaskSpec.ends_on_fall``) and with no
     keeper set (``keep_best_window``, ``keep_best_probe_every`` and ``pose_probe_every`` all 0): score
@@ -181,6 +188,11 @@ class AdaptConfig:
             raise ConfigError("adapt.keep_best_probe_final needs adapt.keep_best_probe_every >= 1 and "
                               "adapt.keep_best_probe_steps >= 1 (the final probe takes the budget's last "
                               "keep_best_window * keep_best_probe_steps env steps)")
+        require(self.keep_best_margin >= 0, "adapt.keep_best_margin", "be 0 or more", self.keep_best_margin)
+        if self.keep_best_margin and not (self.keep_best_probe_every or self.probe_on_falls):
+            raise ConfigError("adapt.keep_best_margin needs a probing keeper: adapt.keep_best_probe_every >= 1, "
+                              "or adapt.probe_on_falls on a task that can fall (it compares the probe scores "
+                              "of copies)")
         if self.keep_best_probe_every and self.pose_probe_every:
             raise ConfigError("adapt.keep_best_probe_every and adapt.pose_probe_every both take over training "
                               "episodes with the deterministic policy; set one of them")
@@ -219,11 +231,18 @@ class AdaptConfig:
 
     def for_task(self, task: "TaskSpec") -> "AdaptConfig":
         """The settings a fine-tuning on ``task`` runs with: these, plus :data:`FALL_PROBING` where
-        ``probe_on_falls`` applies (see there). Anything the user set for the keeper wins."""
+        ``probe_on_falls`` applies (see there). Anything the user set for the keeper wins; a
+        ``keep_best_margin`` acts on whichever probing keeper results, and is an error where none does."""
         keeper_set = self.keep_best_window or self.keep_best_probe_every or self.pose_probe_every
-        if not (self.probe_on_falls and task.ends_on_fall) or keeper_set:
-            return self
-        return dataclasses.replace(self, **FALL_PROBING)
+        resolved = self
+        if self.probe_on_falls and task.ends_on_fall and not keeper_set:
+            resolved = dataclasses.replace(self, **FALL_PROBING)
+        if resolved.keep_best_margin and not resolved.keep_best_probe_every:
+            why = ("the keeper set here does not probe" if keeper_set else
+                   f"task {task.name!r} cannot fall, so probe_on_falls adds no probing keeper for it to act on")
+            raise ConfigError(f"adapt.keep_best_margin is set but {why}; set adapt.keep_best_probe_every (with "
+                              f"adapt.keep_best_window) or leave the margin at 0")
+        return resolved
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

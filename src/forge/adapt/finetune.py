@@ -272,7 +272,7 @@ class SFFineTuner:
             final_steps = cfg.keep_best_window * cfg.keep_best_probe_steps
             final_at = budget - final_steps if cfg.keep_best_probe_final and budget > final_steps else None
             return ProbingKeepBest(cfg.keep_best_window, cfg.keep_best_probe_every, self.networks_state,
-                                   cfg.keep_best_probe_steps, final_at=final_at)
+                                   cfg.keep_best_probe_steps, final_at=final_at, margin=cfg.keep_best_margin)
         return KeepBest(cfg.keep_best_window, self.networks_state)
 
     def networks_state(self) -> tuple[dict, dict, SkillFit]:

@@ -18,6 +18,11 @@ with the copy itself instead: every ``every`` env steps the next ``k`` training 
 frozen copy of the networks, deterministically, and their mean fitness is that copy's score. Those
 episodes are part of the budget (their transitions train the learner like any other), so probing
 costs no extra env step either; what it costs is the exploration noise of those episodes.
+
+One short probe per copy is itself noisy: copies that differ by less than a probe can tell apart are
+ranked by chance, and the newest of them is returned. ``margin`` makes the copy held so far (first
+of all the start) stay unless a later copy scores more than ``margin`` above it, so a copy has to be
+clearly better, not merely luckier on its probe, to replace it.
 """
 
 from __future__ import annotations
@@ -48,10 +53,13 @@ class Scoreboard:
     ties_to_newest = False
     """Which of equally scored snapshots is the best one: the oldest unless a subclass says otherwise."""
 
-    def __init__(self, window: int, copy_state: Callable[[], Any]):
+    def __init__(self, window: int, copy_state: Callable[[], Any], margin: float = 0.0):
         if window < 1:
             raise ValueError(f"the window must be at least one episode, got {window}")
+        if not margin >= 0:
+            raise ValueError(f"the margin must be 0 or more, got {margin}")
         self.window = int(window)
+        self.margin = float(margin)
         self.copy_state = copy_state
         self.best: Snapshot | None = None
         self.best_score = -np.inf
@@ -62,8 +70,15 @@ class Scoreboard:
     def _scored(self, snapshot: Snapshot, score: float) -> None:
         self.scores.append({"env_steps": snapshot.env_steps, "score": score})
         self.last, self.last_score = snapshot, score
-        if score > self.best_score or (self.ties_to_newest and score == self.best_score):
+        if self._replaces_best(score):
             self.best, self.best_score = snapshot, score
+
+    def _replaces_best(self, score: float) -> bool:
+        """Whether a newly scored copy takes the best one's place: above it by more than the margin, or
+        with no margin at least level with it when ties go to the newest."""
+        if self.margin > 0:
+            return score > self.best_score + self.margin
+        return score > self.best_score or (self.ties_to_newest and score == self.best_score)
 
     def summary(self, kept: Snapshot | None) -> dict[str, Any]:
         """What the metrics record: every score and which networks were returned."""
@@ -119,8 +134,8 @@ class ProbingKeepBest(Scoreboard):
     ties_to_newest = True  # of equally scored copies the newest trained longer
 
     def __init__(self, window: int, every: int, copy_state: Callable[[], Any], steps: int = 0,
-                 final_at: int | None = None):
-        super().__init__(window, copy_state)
+                 final_at: int | None = None, margin: float = 0.0):
+        super().__init__(window, copy_state, margin)
         if every < 1:
             raise ValueError(f"probes must be at least one env step apart, got {every}")
         if steps < 0:
@@ -199,6 +214,8 @@ class ProbingKeepBest(Scoreboard):
 
     def summary(self, kept: Snapshot | None) -> dict[str, Any]:
         out = dict(super().summary(kept), probe_every=self.every, probe_steps=self.steps)
+        if self.margin > 0:
+            out["margin"] = self.margin
         if self.final_at is not None:
             out["final_probe_at"] = self.final_at
         return out

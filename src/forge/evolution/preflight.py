@@ -2,8 +2,9 @@
 exit at the start instead of a failure recorded in every child.
 
 A run (and every cell of an experiment) is checked for: the trainer it names can be imported, the
-prior opens and is of the task's body, and each scripted reward file passes the reward package's
-static validation. The task, the designer's endpoint and every setting's type and range are checked
+prior opens and is of the task's body, the FORGE learner's settings apply to the task (a keeper
+setting that needs a probing keeper the task does not get), and each scripted reward file passes the
+reward package's static validation. The task, the designer's endpoint and every setting's type and range are checked
 when the config and the run's parts are made.
 """
 
@@ -24,6 +25,8 @@ def preflight(config: RunConfig, task: TaskSpec) -> None:
         resolve_callable(config.trainer)
     if config.method.uses_prior and config.prior:
         check_prior(config.prior, task.embodiment)
+    if config.method.uses_prior:
+        config.adapt_config().for_task(task)
     if config.designer == "scripted":
         check_reward_files(config.reward_files, task)
 

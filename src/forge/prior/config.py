@@ -77,6 +77,7 @@ class ExploreConfig:
     lr: float = 3e-4
     batch_size: int = 256
     update_every: int = 1  # gradient steps happen every this many env steps (after seed_steps)
+    updates_per_step: int = 1  # explorer gradient steps at each of those env steps, each on its own batch (RND: one)
     gamma: float = 0.99
     noise_std: float = 0.2
     episode_steps: int = 0  # cut exploration episodes after this many steps (0 -> the env's own length)
@@ -94,8 +95,9 @@ class ExploreConfig:
         check_field_types(self, "explore.")
         if self.steps < 0 or self.episode_steps < 0 or self.seed_steps < 0:
             raise ConfigError("explore.steps, explore.seed_steps and explore.episode_steps must be >= 0")
-        if self.batch_size < 2 or self.update_every < 1 or self.hidden_dim < 1:
-            raise ConfigError("explore.batch_size must be >= 2, explore.update_every and explore.hidden_dim >= 1")
+        if self.batch_size < 2 or self.update_every < 1 or self.updates_per_step < 1 or self.hidden_dim < 1:
+            raise ConfigError("explore.batch_size must be >= 2, explore.update_every, explore.updates_per_step and "
+                              "explore.hidden_dim >= 1")
         for name in ("truncate_stuck", "task_termination"):
             if getattr(self, name) not in (0, 1):
                 raise ConfigError(f"explore.{name} must be 0 or 1, got {getattr(self, name)}")
@@ -273,7 +275,7 @@ BEFORE_KEYS_EXISTED: dict[str, Any] = {"explore.episode_steps": 0, "explore.trun
                                         "explore.restart_pool": 256, "explore.novelty_cut_steps": 0,
                                         "explore.novelty_cut_frac": 0.25, "explore.alive_bonus": 0.0,
                                         "explore.task_termination": 0, "explore.restart_margin": 10,
-                                        "explore.restart_pick": "novel"}
+                                        "explore.restart_pick": "novel", "explore.updates_per_step": 1}
 """How a prior was made before these settings were recorded (its directory lacks them)."""
 
 
