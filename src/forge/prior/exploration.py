@@ -207,17 +207,17 @@ class _Exploration:
                 loc, scale = obs_t[:step].mean(0), obs_t[:step].std(0)
                 agent.set_normaliser(loc, scale)
             if step >= min(config.explore.seed_steps, total) and step >= config.explore.batch_size and step % config.explore.update_every == 0:
+                idx = torch.randint(0, step, (config.explore.batch_size,), device=device)
+                r = rnd.update(nxt_t[idx])
+                recent_reward.append(float(r.mean()))
+                bonus = config.explore.alive_bonus
                 for k in range(config.explore.updates_per_step):
-                    # the novelty model learns once per update step; extra explorer steps read it unchanged
-                    idx = torch.randint(0, step, (config.explore.batch_size,), device=device)
-                    r = rnd.update(nxt_t[idx]) if k == 0 else rnd.reward(nxt_t[idx])
-                    if k == 0:
-                        batch_novelty = float(r.mean())
+                    if k:  # the novelty model learns once per update step; extra explorer steps read it unchanged
+                        idx = torch.randint(0, step, (config.explore.batch_size,), device=device)
+                        r = rnd.reward(nxt_t[idx])
                     if step > config.explore.seed_steps:
-                        bonus = config.explore.alive_bonus
                         agent.update(obs_t[idx], act_t[idx], r + bonus * nd_t[idx] if bonus else r, nxt_t[idx],
                                      nd_t[idx])
-                recent_reward.append(batch_novelty)
                 recent_reward = recent_reward[-50:]
             if step % 250 == 0 or step == total:
                 bar.update(step, self.episode + 1, float(np.mean(recent_reward)) if recent_reward else float("nan"))
