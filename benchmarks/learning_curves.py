@@ -248,16 +248,33 @@ def append_line(path: Path, line: str) -> None:
         os.fsync(f.fileno())
 
 
-def _fmt(values: list[float]) -> str:
+def decimals_for(values: list[float]) -> int:
+    """Decimals that show the table's largest mean to two significant digits, at least two and at most
+    four: the cheetah's m/s read as 2.55, the humanoid's as 0.041 (two decimals would round it to 0.04
+    and every spread to 0.00)."""
+    largest = max((abs(v) for v in values if math.isfinite(v)), default=0.0)
+    if largest == 0.0:
+        return 2
+    return min(4, max(2, 1 - math.floor(math.log10(largest))))
+
+
+def _fmt(values: list[float], decimals: int = 2) -> str:
     if not values:
         return "-"
     if len(values) == 1:
-        return f"{values[0]:.2f}"
-    return f"{statistics.mean(values):.2f} ± {statistics.stdev(values):.2f}"
+        return f"{values[0]:.{decimals}f}"
+    return f"{statistics.mean(values):.{decimals}f} ± {statistics.stdev(values):.{decimals}f}"
+
+
+def first_reached(marks: list[dict[str, Any]], threshold: float) -> dict[str, Any] | None:
+    """The first mark (in env steps) whose fitness is at least ``threshold``, or None."""
+    return next((m for m in sorted(marks, key=lambda m: m["env_steps"]) if m["fitness"] >= threshold), None)
 
 
 def summarise(rows: list[dict[str, Any]], threshold: float) -> str:
-    """Mean ± std per reward, start and checkpoint; wall-clock to first reach ``threshold`` (fitness units)."""
+    """Mean ± std per reward, start and checkpoint; how many seeds reach ``threshold`` (fitness units) and,
+    when most do, the median train wall-clock and env steps to the first checkpoint that does (a seed
+    that never reaches it counts as never, which is why no median is given unless most seeds reach it)."""
     if not rows:
         return "no finished cells yet"
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
@@ -268,19 +285,24 @@ def summarise(rows: list[dict[str, Any]], threshold: float) -> str:
         prior = "" if scratch else Path(c["prior"]).name
         groups.setdefault((c["reward"], label, prior), []).append(row)
     steps = sorted({m["env_steps"] for row in rows for m in row["marks"]})
-    out = ["| reward | start | prior | seeds | " + " | ".join(f"{s / 1000:g}K" for s in steps) + f" | to {threshold:g} (train s) |",
+    means = [statistics.mean(v) for members in groups.values() for s in steps
+             if (v := [m["fitness"] for row in members for m in row["marks"] if m["env_steps"] == s])]
+    decimals = decimals_for(means)
+    out = ["| reward | start | prior | seeds | " + " | ".join(f"{s / 1000:g}K" for s in steps)
+           + f" | to {threshold:g} (train s, env steps) |",
            "|---" * (5 + len(steps)) + "|"]
     for (reward, label, prior), members in sorted(groups.items()):
         cells = []
         for s in steps:
             vals = [m["fitness"] for row in members for m in row["marks"] if m["env_steps"] == s]
-            cells.append(_fmt(vals))
-        times = []
-        for row in members:
-            hit = [m["train_wall_s"] for m in sorted(row["marks"], key=lambda m: m["env_steps"]) if m["fitness"] >= threshold]
-            times.append(hit[0] if hit else math.inf)
-        reached = [t for t in times if math.isfinite(t)]
-        when = f"{len(reached)}/{len(times)} seeds" + (f", median {statistics.median(times):.0f}" if len(reached) * 2 > len(times) else "")
+            cells.append(_fmt(vals, decimals))
+        hits = [first_reached(row["marks"], threshold) for row in members]
+        times = [math.inf if h is None else h["train_wall_s"] for h in hits]
+        env_steps = [math.inf if h is None else h["env_steps"] for h in hits]
+        reached = sum(h is not None for h in hits)
+        when = f"{reached}/{len(hits)} seeds"
+        if reached * 2 > len(hits):
+            when += f", median {statistics.median(times):.0f} s, {statistics.median(env_steps) / 1000:g}K steps"
         seeds = ",".join(str(row["cell"]["seed"]) for row in sorted(members, key=lambda r: r["cell"]["seed"]))
         out.append(f"| {reward} | {label} | {prior} | {seeds} | " + " | ".join(cells) + f" | {when} |")
     return "\n".join(out)

@@ -33,8 +33,18 @@ def test_summary_gives_mean_std_and_time_to_threshold(lc):
     table = lc.summarise(rows, threshold=1.5).splitlines()
     prior = next(line for line in table if line.startswith("| forward_velocity | prior |"))
     sac = next(line for line in table if line.startswith("| forward_velocity | sac |"))
-    assert "| 1.50 ± 0.71 | 2.50 ± 0.71 |" in prior and "2/2 seeds, median 31" in prior  # 40 and 22 s
+    assert "| 1.50 ± 0.71 | 2.50 ± 0.71 |" in prior
+    assert prior.endswith("| 2/2 seeds, median 31 s, 3.75K steps |")  # 40 s at 5K and 22 s at 2.5K
     assert "| 0.00 ± 0.00 | 1.05 ± 0.78 |" in sac and sac.endswith("| 1/2 seeds |")  # no median when most never reach it
+
+
+def test_summary_shows_small_fitness_to_two_significant_digits(lc):
+    """Humanoid speeds over the full horizon are hundredths of a m/s: two decimals would print every
+    spread as 0.00 and rank 0.036 and 0.044 the same."""
+    rows = [row(lc, "prior", 0, (0.031, 0.036), (20, 40)), row(lc, "prior", 1, (0.020, 0.044), (22, 44))]
+    line = next(x for x in lc.summarise(rows, threshold=0.04).splitlines() if x.startswith("| forward_velocity | prior |"))
+    assert "| 0.026 ± 0.008 | 0.040 ± 0.006 |" in line and line.endswith("| 1/2 seeds |")
+    assert [lc.decimals_for(v) for v in ([2.55, -0.3], [0.041], [0.0004], [], [0.0])] == [2, 3, 4, 2, 2]
 
 
 def test_results_file_resumes_by_cell_and_ignores_a_cut_line(lc, tmp_path):
