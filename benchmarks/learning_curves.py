@@ -285,17 +285,14 @@ def summarise(rows: list[dict[str, Any]], threshold: float) -> str:
         prior = "" if scratch else Path(c["prior"]).name
         groups.setdefault((c["reward"], label, prior), []).append(row)
     steps = sorted({m["env_steps"] for row in rows for m in row["marks"]})
-    means = [statistics.mean(v) for members in groups.values() for s in steps
-             if (v := [m["fitness"] for row in members for m in row["marks"] if m["env_steps"] == s])]
-    decimals = decimals_for(means)
+    fitness = {key: [[m["fitness"] for row in members for m in row["marks"] if m["env_steps"] == s] for s in steps]
+               for key, members in groups.items()}  # per group, the seeds' fitness at each checkpoint
+    decimals = decimals_for([statistics.mean(v) for columns in fitness.values() for v in columns if v])
     out = ["| reward | start | prior | seeds | " + " | ".join(f"{s / 1000:g}K" for s in steps)
            + f" | to {threshold:g} (train s, env steps) |",
            "|---" * (5 + len(steps)) + "|"]
     for (reward, label, prior), members in sorted(groups.items()):
-        cells = []
-        for s in steps:
-            vals = [m["fitness"] for row in members for m in row["marks"] if m["env_steps"] == s]
-            cells.append(_fmt(vals, decimals))
+        cells = [_fmt(v, decimals) for v in fitness[(reward, label, prior)]]
         hits = [first_reached(row["marks"], threshold) for row in members]
         times = [math.inf if h is None else h["train_wall_s"] for h in hits]
         env_steps = [math.inf if h is None else h["env_steps"] for h in hits]
