@@ -78,14 +78,17 @@ class UpdateStats:
         return out
 
 class OnlineBuffer:
-    """Preallocated ring buffer written in place, one row per env step."""
+    """Preallocated ring buffer written in place, one row per env step.
+
+    ``added`` counts every row ever written, so ``wrapped`` tells whether an old row was overwritten
+    (``size == capacity`` alone cannot: a ring filled exactly to its capacity has lost nothing)."""
 
     def __init__(self, capacity: int, obs_dim: int, act_dim: int, feat_dim: int, device: str):
         z = lambda *s: torch.zeros(*s, dtype=torch.float32, device=device)  # noqa: E731
         self.obs, self.next_obs = z(capacity, obs_dim), z(capacity, obs_dim)
         self.action, self.phi_next = z(capacity, act_dim), z(capacity, feat_dim)
         self.reward, self.not_done = z(capacity), z(capacity)
-        self.capacity, self.size, self.pos = capacity, 0, 0
+        self.capacity, self.size, self.pos, self.added = capacity, 0, 0, 0
 
     def add(self, obs, action, next_obs, phi_next, reward: float, terminated: bool) -> int:
         i = self.pos
@@ -97,7 +100,12 @@ class OnlineBuffer:
         self.not_done[i] = 0.0 if terminated else 1.0
         self.pos = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
+        self.added += 1
         return i
+
+    @property
+    def wrapped(self) -> bool:
+        return self.added > self.capacity
 
 
 class SFFineTuner:
@@ -353,7 +361,7 @@ class SFFineTuner:
             if step >= learning_starts:
                 for _ in range(cfg.updates_per_step):
                     self.update(online, stats)
-            if step % cfg.refit_every == 0 and online.size == online.pos:  # ring not wrapped yet
+            if step % cfg.refit_every == 0 and step < budget and not online.wrapped:  # when: docs/adapt.md
                 self.refit(online, last_fit, online.size)
                 last_fit = online.size
                 fits.append(dict(self.fit.to_dict(), env_steps=step))
