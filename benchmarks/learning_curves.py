@@ -42,6 +42,8 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from forge.numbers import decimals_for
+
 STARTS = ("prior", "fresh", "sac", "crossq")
 SCRATCH = ("sac", "crossq")  # from-scratch learners: no prior, no FORGE settings
 REWARDS = ("forward_velocity", "target_speed")
@@ -246,16 +248,6 @@ def append_line(path: Path, line: str) -> None:
         f.write(line + "\n")
         f.flush()
         os.fsync(f.fileno())
-
-
-def decimals_for(values: list[float]) -> int:
-    """Decimals that show the table's largest mean to two significant digits, at least two and at most
-    four: the cheetah's m/s read as 2.55, the humanoid's as 0.041 (two decimals would round it to 0.04
-    and every spread to 0.00)."""
-    largest = max((abs(v) for v in values if math.isfinite(v)), default=0.0)
-    if largest == 0.0:
-        return 2
-    return min(4, max(2, 1 - math.floor(math.log10(largest))))
 
 
 def _fmt(values: list[float], decimals: int = 2) -> str:

@@ -15,7 +15,7 @@ from forge.adapt.bench import untrained_prior
 from forge.adapt.body_settings import BodySettings, read_body_settings, settings_path, write_body_settings
 from forge.studies.calibration import (
     CELLS_FILE, DEFAULT_CANDIDATES, Candidate, CalibrationSpec, CandidateSummary, choose, parse_candidate,
-    reward_digest, run_calibration, separation,
+    reward_digest, run_calibration, separation, table_rows,
 )
 from forge.cli import build_app
 from forge.errors import ConfigError
@@ -78,6 +78,21 @@ def test_the_best_mean_is_chosen_a_tie_goes_to_the_earlier_and_a_failure_cannot_
     again = separation(far, CandidateSummary(b, (3.0, 3.1, 2.9)))
     assert again.runner_up == "preset" and again.lead == pytest.approx(2.0)
 
+
+
+def test_the_printed_table_shows_a_humanoids_seeds_to_three_decimals_and_a_cheetahs_to_two():
+    start = CandidateSummary(Candidate("zero-shot"), (0.033, 0.033, 0.033))
+    own = Candidate("own-steps", (("offline_fraction", 0.0),))
+    humanoid = [CandidateSummary(Candidate("preset"), (0.030, 0.033, 0.015)),
+                CandidateSummary(own, (0.041, 0.028, 0.030), failed=1)]
+    assert table_rows(humanoid, start, chosen="own-steps") == [
+        ("(zero-shot)", "π(·, z*) before fine-tuning", "0.033 / 0.033 / 0.033", "0.033 ± 0.000", "0.033"),
+        ("preset", "the preset as it is", "0.030 / 0.033 / 0.015", "0.026 ± 0.010", "0.015"),
+        ("own-steps ✓", "offline_fraction=0.0", "0.041 / 0.028 / 0.030 (1 failed)", "0.033 ± 0.007", "0.028"),
+    ]
+    cheetah = [CandidateSummary(Candidate("preset"), (2.379, 2.446, 2.815))]
+    assert table_rows(cheetah, None, chosen="preset") == [
+        ("preset ✓", "the preset as it is", "2.38 / 2.45 / 2.81", "2.547 ± 0.235", "2.379")]
 
 def test_a_calibration_scores_what_a_run_would_and_resumes_cell_by_cell(prior_dir, tmp_path):
     torch.set_num_threads(1)

@@ -46,7 +46,7 @@ def register(app: typer.Typer) -> None:
             from forge.cli.evolution import _task_files
             from forge.evolution.config import ExecutorConfig
             from forge.studies.calibration import ZERO_SHOT, DEFAULT_CANDIDATES, CalibrationSpec, parse_candidate
-            from forge.studies.calibration import reward_digest, separation
+            from forge.studies.calibration import reward_digest, separation, table_rows
             from forge.studies.calibration import run_calibration
             from forge.errors import ConfigError
             from forge.evolution.settings import parse_overrides
@@ -107,15 +107,8 @@ def register(app: typer.Typer) -> None:
             table = Table(title=f"fine-tuning settings for {task} ({spec.budget:,} env steps, fitness per seed)")
             for col in ("candidate", "settings", "per seed", "mean ± std", "worst"):
                 table.add_column(col)
-            if result.zero_shot is not None:
-                z = result.zero_shot
-                table.add_row(f"({ZERO_SHOT})", "π(·, z*) before fine-tuning", " / ".join(f"{f:.2f}" for f in z.fitness),
-                              f"{z.mean:.3f} ± {z.std:.3f}", f"{z.worst:.3f}")
-            for s in result.summaries:
-                mark = " ✓" if s.candidate.name == best.candidate.name else ""
-                table.add_row(s.candidate.name + mark, s.candidate.describe(),
-                              " / ".join(f"{f:.2f}" for f in s.fitness) + (f" ({s.failed} failed)" if s.failed else ""),
-                              f"{s.mean:.3f} ± {s.std:.3f}", f"{s.worst:.3f}")
+            for row in table_rows(result.summaries, result.zero_shot, best.candidate.name):
+                table.add_row(*row)
             out.print(table)
             out.print(f"chosen: [bold]{best.candidate.name}[/] ({best.candidate.describe()}); "
                       f"the calibration cost {spec.env_steps:,} env steps")

@@ -31,6 +31,7 @@ from typing import Any, Callable, Mapping, Sequence
 from forge.adapt.config import FALL_PROBING, settings_changed
 from forge.errors import ConfigError
 from forge.io import atomic_write_json, read_json
+from forge.numbers import decimals_for
 
 SPEC_FILE = "spec.json"
 CELLS_FILE = "cells.jsonl"
@@ -165,6 +166,24 @@ class CandidateSummary:
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.candidate.name, "settings": dict(self.candidate.settings), "fitness": list(self.fitness),
                 "mean": self.mean if self.fitness else None, "std": self.std, "failed": self.failed}
+
+
+def table_rows(summaries: Sequence[CandidateSummary], zero_shot: CandidateSummary | None,
+               chosen: str) -> list[tuple[str, str, str, str, str]]:
+    """The rows ``forge calibrate`` prints (candidate, settings, per seed, mean ± std, worst), the start's
+    own row first. Per-seed fitness gets the decimals that show the largest mean to two significant
+    digits, the rest at least three: a humanoid's seeds read 0.041 / 0.028, not 0.04 / 0.03."""
+    shown = ([zero_shot] if zero_shot is not None else []) + list(summaries)
+    seed_decimals = decimals_for(s.mean for s in shown if s.fitness)
+    decimals = max(3, seed_decimals)
+    rows = []
+    for s in shown:
+        is_start = s is zero_shot
+        name = f"({ZERO_SHOT})" if is_start else s.candidate.name + (" ✓" if s.candidate.name == chosen else "")
+        what = "π(·, z*) before fine-tuning" if is_start else s.candidate.describe()
+        seeds = " / ".join(f"{f:.{seed_decimals}f}" for f in s.fitness) + (f" ({s.failed} failed)" if s.failed else "")
+        rows.append((name, what, seeds, f"{s.mean:.{decimals}f} ± {s.std:.{decimals}f}", f"{s.worst:.{decimals}f}"))
+    return rows
 
 
 def summarise(spec: CalibrationSpec, rows: Sequence[Mapping[str, Any]]) -> list[CandidateSummary]:
