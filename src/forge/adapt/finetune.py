@@ -361,7 +361,8 @@ class SFFineTuner:
             if step >= learning_starts:
                 for _ in range(cfg.updates_per_step):
                     self.update(online, stats)
-            if step % cfg.refit_every == 0 and step < budget and not online.wrapped:  # when: docs/adapt.md
+            # no refit at the budget's last step, nor once an online row is overwritten (docs/adapt.md)
+            if step % cfg.refit_every == 0 and step < budget and not online.wrapped:
                 self.refit(online, last_fit, online.size)
                 last_fit = online.size
                 fits.append(dict(self.fit.to_dict(), env_steps=step))
