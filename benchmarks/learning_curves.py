@@ -92,12 +92,13 @@ class CellResult:
     pose_probes: list[dict[str, Any]] | None = None  # FORGE starts with pose_probe_every set: each probe
     keep_best: dict[str, Any] | None = None  # FORGE starts with keep_best_window set: every copy's score
     settings: dict[str, Any] | None = None  # the AdaptConfig the cell ran with, as resolved for its task
+    software: dict[str, Any] | None = None  # FORGE's and its libraries' versions, and its source commit
 
     def to_json(self) -> str:
         d = {"key": self.cell.key(), "cell": asdict(self.cell), "marks": [asdict(m) for m in self.marks],
              "skill_r2": self.skill_r2, "skill_fit": self.skill_fit, "start_used": self.start_used, "held_episodes": self.held_episodes,
              "episodes": self.episodes, "pose_probes": self.pose_probes, "keep_best": self.keep_best,
-             "settings": self.settings}
+             "settings": self.settings, "software": self.software}
         return json.dumps(d)
 
 
@@ -171,6 +172,7 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
     from forge.adapt.sac import sac_policy, train_sac
     from forge.prior import SkillPrior
     from forge.rewards import RewardProgram
+    from forge.software import software
     from forge.tasks import evaluate
 
     torch.set_num_threads(1)
@@ -179,7 +181,7 @@ def run_cell(cell: Cell, progress_queue: Any = None) -> str:
     reward = CandidateReward(task, RewardProgram.from_source(source, task))
     marks = sorted(set(cell.checkpoints))
     budget = marks[-1]
-    result = CellResult(cell)
+    result = CellResult(cell, software=software())
     clock = {"t0": time.perf_counter(), "eval": 0.0, "steps": 0, "reported": 0}
     holder: dict[str, Any] = {}
 
@@ -323,6 +325,7 @@ def main(argv: list[str] | None = None) -> None:
         print(summarise(read_results(Path(args.summary)), args.threshold))
         return
     from forge.quickstart import packaged_prior
+    from forge.software import rows_made_otherwise, software
 
     if args.task != TASK and not args.prior and any(s not in SCRATCH for s in args.starts):
         raise SystemExit(f"--prior is needed for the starts prior and fresh on {args.task}")
@@ -351,12 +354,16 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"{out} holds {len(changed)} finished cell(s) of this study made under other settings than "
                          "this code runs them with, and new cells would be put beside them in one table:\n  "
                          + "\n  ".join(changed) + "\npass another --out, or remove those lines to make them again")
+    keys = {c.key() for c in cells}
+    stale, changes = rows_made_otherwise([r for r in finished if r["key"] in keys], software())
+    if stale:
+        print(f"{out}: {stale} finished cell(s) of this study were made under other software ({'; '.join(changes)}); "
+              "they are kept and the tables put new cells beside them", file=sys.stderr)
     done = {row["key"] for row in finished}
     todo = [c for c in cells if c.key() not in done]
     print(f"{len(cells) - len(todo)} of {len(cells)} cells already in {out}; running {len(todo)}", file=sys.stderr)
     if todo:
         _run(todo, out, args.workers)
-    keys = {c.key() for c in cells}
     print(summarise([r for r in read_results(out) if r["key"] in keys], args.threshold))
 
 

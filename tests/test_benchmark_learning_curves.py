@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from forge.software import software
+
 PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "learning_curves.py"
 
 
@@ -114,6 +116,7 @@ def test_a_cell_records_the_settings_it_ran_with_as_resolved_for_its_task(lc, ti
     cell = lc.Cell("forward_velocity", "prior", 0, str(tmp_path / "prior"), (0, 200), 1, (("relabel_size", 500),))
     result = json.loads(lc.run_cell(cell))
     assert result["settings"] == lc.cell_settings(cell, get_task("cheetah-run"))
+    assert result["software"] == json.loads(json.dumps(software()))  # and the software that made it
     assert result["settings"]["relabel_size"] == 500 and result["settings"]["keep_best_window"] == 0
     fit = result["skill_fit"]  # the cheetah names no states of its own, so only the fit over every row
     assert fit["rows"] == 500 and fit["r2"] == result["skill_r2"] and "r2_task_states" not in fit
@@ -124,6 +127,23 @@ def test_a_cell_records_the_settings_it_ran_with_as_resolved_for_its_task(lc, ti
     assert falls["initial_policy"] == "fresh"
     sac = lc.Cell("walker2d_reward", "sac", 0, "", (200,), 1, (), "walker2d-distance", "", walker.task_files)
     assert lc.cell_settings(sac, lc.cell_task(sac)) == AdaptConfig.from_preset("cpu").recorded()
+
+
+def test_a_study_resumed_under_other_software_keeps_its_cells_and_says_so(lc, tmp_path, capsys):
+    cell = lc.Cell("forward_velocity", "sac", 0, "", (200,), 2)
+    row = lc.CellResult(cell, [lc.Mark(200, 0.5, 1000.0, 3.0)], settings=lc.cell_settings(cell, lc.cell_task(cell)),
+                        software=dict(software(), forge="0.0.1"))
+    out = tmp_path / "cheetah.jsonl"
+    lc.append_line(out, row.to_json())
+    argv = ["--starts", "sac", "--seeds", "0", "--checkpoints", "200", "--rewards", "forward_velocity", "--out", str(out)]
+    lc.main(argv)
+    err = capsys.readouterr().err
+    assert f"1 finished cell(s) of this study were made under other software (forge: 0.0.1 -> {software()['forge']})" in err
+    assert "1 of 1 cells already in" in err and lc.read_results(out) == [json.loads(row.to_json())]
+    lc.append_line(out := tmp_path / "same.jsonl", lc.CellResult(cell, row.marks, settings=row.settings,
+                                                                  software=software()).to_json())
+    lc.main(argv[:-1] + [str(out)])
+    assert "other software" not in capsys.readouterr().err
 
 
 def test_a_study_resumed_under_settings_that_changed_refuses_to_mix_its_cells(lc, tmp_path):

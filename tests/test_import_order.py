@@ -13,7 +13,7 @@ import forge
 
 ROOT = Path(forge.__file__).parent
 # the order of docs/architecture.md; equal ranks may not import each other
-RANK = {"errors": 0, "device": 1, "fields": 1, "io": 1, "numbers": 0, "stopping": 0, "tasks": 2, "rewards": 3, "designers": 4, "prior": 4, "adapt": 5,
+RANK = {"errors": 0, "device": 1, "fields": 1, "io": 1, "numbers": 0, "software": 0, "stopping": 0, "tasks": 2, "rewards": 3, "designers": 4, "prior": 4, "adapt": 5,
         "execution": 6, "testing": 6, "evolution": 7, "experiment": 8, "studies": 9, "report": 10, "bootstrap": 11,
         "quickstart": 12, "cli": 13}
 MAX_LINES = 500

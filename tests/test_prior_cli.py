@@ -35,6 +35,9 @@ def test_pretrain_writes_a_loadable_prior(cheetah_prior):
     assert m["embodiment"] == "cheetah" and m["obs_dim"] == 17 and m["act_dim"] == 6 and m["feature_dim"] == 50
     assert m["env_steps"] == 2000 and m["training"]["train"]["grad_steps"] == 200
     assert m["observation_layout"]["root_x_velocity"] == [8, 9] and "cheetah-run" in m["tasks"]
+    from forge.software import software
+
+    assert m["software"] == json.loads(json.dumps(software()))  # what made it, shown by forge coverage
     assert len(prior.buffer) == 2000 and prior.buffer.num_episodes == 2
     cfg = json.loads((cheetah_prior / "config.json").read_text())
     assert cfg["preset"] == "cpu" and cfg["explore"]["steps"] == 2000 and cfg["cov_samples"] == 2000
@@ -90,6 +93,7 @@ def test_coverage_json_and_table(cheetah_prior):
     res = invoke("coverage", str(cheetah_prior))
     assert res.exit_code == 0 and "max_forward_velocity" in res.output and "ended" in res.output
     assert "exploration: 2,000 env steps in 2 episodes" in res.output
+    assert rep["software"]["forge"] and "made with: forge " in res.output
 
 
 def test_rnd_plus_expert_from_npz(tmp_path):

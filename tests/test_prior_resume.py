@@ -5,6 +5,8 @@ an uninterrupted pretraining."""
 from __future__ import annotations
 
 import io
+import json
+import logging
 import os
 import signal
 import sys
@@ -17,7 +19,7 @@ from typer.testing import CliRunner
 from forge.cli import build_app
 from forge.errors import ForgeError, Interrupted
 from forge.prior import PriorConfig, PriorTrainer, pretrain
-from forge.prior.pretrain import EXPLORE_DIR, EXPLORE_PARTIAL, METRICS_FILE, TRAIN_CHECKPOINT
+from forge.prior.pretrain import EXPLORE_DIR, EXPLORE_PARTIAL, METRICS_FILE, RUN_FILE, TRAIN_CHECKPOINT
 from forge.prior.exploration import EXPLORE_STATE, _Exploration, explore
 from forge.stopping import Terminated, stop_on_sigterm
 
@@ -108,7 +110,7 @@ def reference(tmp_path_factory):
 
 
 def test_pretrain_stopped_by_sigterm_resumes_to_the_uninterrupted_prior(reference, tmp_path, monkeypatch,
-                                                                      signals_restored):
+                                                                      signals_restored, caplog):
     cfg = tiny_config()
     out = tmp_path / "stopped"
     stop_on_sigterm()
@@ -125,7 +127,12 @@ def test_pretrain_stopped_by_sigterm_resumes_to_the_uninterrupted_prior(referenc
         raise AssertionError("exploration ran again")
 
     monkeypatch.setattr(sys.modules["forge.prior.pretrain"], "explore", no_explore)
-    prior = pretrain("cheetah", cfg, out, progress=False)
+    record = json.loads((out / RUN_FILE).read_text())  # as if an older FORGE had begun it
+    (out / RUN_FILE).write_text(json.dumps(dict(record, software=dict(record["software"], forge="0.0.1"))))
+    with caplog.at_level(logging.WARNING, logger="forge.prior.pretrain"):
+        prior = pretrain("cheetah", cfg, out, progress=False)
+    assert f"begun under other software (forge: 0.0.1 -> {record['software']['forge']})" in caplog.text
+    assert prior.manifest["software"] == record["software"]  # the software that finished it
     assert (out / "networks.safetensors").read_bytes() == (reference / "networks.safetensors").read_bytes()
     assert not (out / TRAIN_CHECKPOINT).exists()  # gone once the prior is written
     assert prior.manifest["training"]["train"]["grad_steps"] == 120

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from html import escape as html_escape
 
 from typer.testing import CliRunner
 
@@ -50,6 +51,9 @@ def test_report_has_plot_table_tree_and_diffs(finished_run):
     assert re.search(r"<p class='operator'><b>(mutation|crossover)</b> of g\d\d-c\d\d[^<]*: (mutation|crossover): W=", seq)
     assert re.search(r'<span class="del">-\s+W = ', seq) and re.search(r'<span class="add">\+\s+W = ', seq)
     assert f"{out.best_fitness:.4g}" in html
+    from forge.software import software, software_text
+
+    assert f"<tr><th>made with</th><td>{html_escape(software_text(software()))}</td></tr>" in html
 
 
 def test_report_on_run_with_failures_and_cli(tmp_path):

@@ -262,3 +262,20 @@ def test_a_resume_refuses_cells_the_code_would_now_run_with_other_settings(prior
     (out / CELLS_FILE).write_text(json.dumps(unrecorded) + "\n")
     trained = []
     assert run_calibration(prior_dir, spec, REWARD, out, on_cell=trained.append).rows == [unrecorded] and not trained
+
+
+def test_a_resume_keeps_cells_made_under_other_software_and_says_so(prior_dir, tmp_path, caplog):
+    import logging
+
+    from forge.software import software
+
+    torch.set_num_threads(1)
+    spec, out = _spec(candidates=(Candidate("preset", FAST),), seeds=(0,), zero_shot=False), tmp_path / "calibration"
+    (row,) = run_calibration(prior_dir, spec, REWARD, out).rows
+    assert row["software"] == software()
+    older = dict(row, software=dict(row["software"], torch="2.0.0"))
+    (out / CELLS_FILE).write_text(json.dumps(older) + "\n")
+    trained = []
+    with caplog.at_level(logging.WARNING, logger="forge.studies.calibration"):
+        assert run_calibration(prior_dir, spec, REWARD, out, on_cell=trained.append).rows == [older] and not trained
+    assert f"1 finished cell(s) made under other software (torch: 2.0.0 -> {software()['torch']})" in caplog.text

@@ -28,26 +28,14 @@ app = typer.Typer(
 )
 
 
-def versions() -> dict[str, str]:
-    """FORGE's version and those of the libraries a result depends on (for bug reports and papers)."""
-    from importlib import metadata
-
-    out: dict[str, str] = {}
-    for name, dist in (("forge", "forge-rl"), ("torch", "torch"), ("gymnasium", "gymnasium"), ("mujoco", "mujoco"),
-                       ("ray", "ray"), ("stable-baselines3", "stable-baselines3"), ("python", None)):
-        if dist is None:
-            out[name] = sys.version.split()[0]
-            continue
-        try:
-            out[name] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[name] = "not installed"
-    return out
-
-
 def _print_version(value: bool) -> None:
     if value:
-        print("  ".join(f"{k} {v}" for k, v in versions().items()))
+        from forge.software import describe_source, software
+
+        found = software()
+        source = found.pop("source", None)
+        line = "  ".join(f"{k} {v}" for k, v in found.items())
+        print(line if source is None else f"{line}  (source {describe_source(source)})")
         raise typer.Exit()
 
 
@@ -58,7 +46,8 @@ def _global(
     ),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
     version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
-                                 help="Print the versions of FORGE, torch, gymnasium, mujoco, ray and SB3, then exit."),
+                                 help="Print the versions of FORGE, torch, gymnasium, mujoco, ray, SB3 and Python, and "
+                                      "FORGE's source commit when it runs from a git checkout, then exit."),
 ) -> None:
     logging.basicConfig(level=logging.DEBUG if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     files = list(task_file or []) + [Path(p) for p in os.environ.get("FORGE_TASK_FILES", "").split(os.pathsep) if p]

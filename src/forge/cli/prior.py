@@ -79,7 +79,7 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         from forge.adapt.body_settings import read_body_settings, settings_line
-        from forge.prior.coverage import exploration_line, health_line, prior_coverage
+        from forge.prior.coverage import exploration_line, health_line, prior_coverage, software_line
 
         report = guard(lambda: prior_coverage(prior))
         body = guard(lambda: read_body_settings(prior))
@@ -100,3 +100,4 @@ def register(app: typer.Typer) -> None:
         out.print(exploration_line(report.get("exploration")), highlight=False)
         out.print(health_line(report.get("health")), highlight=False)
         out.print(settings_line(body), highlight=False)
+        out.print(software_line(report.get("software")), highlight=False)

@@ -19,6 +19,7 @@ from forge.evolution.planning import island_capacity, n_islands
 from forge.evolution.store import RunStore
 from forge.execution.base import Executor
 from forge.io import read_json
+from forge.software import software
 
 
 def build_designer(config: RunConfig, store: RunStore) -> RewardDesigner:
@@ -106,5 +107,6 @@ def resolved_config_dict(config: RunConfig) -> dict[str, Any]:
         "islands": n_islands(config.evolution, m),
         "island_capacity": island_capacity(config.evolution, m),
         "candidate_timeout_s": config.executor.timeout_for(config.evolution.budget),
+        "software": software(),  # what started the run; a resume under other software says so
     }
     return d

@@ -55,6 +55,7 @@ from forge.evolution.store import RunStore
 from forge.execution.base import Executor, JobStream
 from forge.execution.jobs import CandidateJob, task_file_payload
 from forge.rewards.stats import format_component_stats
+from forge.software import software, software_changes
 from forge.stopping import stopped_by
 from forge.tasks.holding import describe_held_pose
 from forge.tasks.spec import TaskSpec
@@ -161,11 +162,16 @@ class Evolution:
         self._pretrain_steps = pretraining_env_steps(self.config.prior if self.method.uses_prior else None)
         if self.store.exists():
             state = self.store.read_state()
-            if comparable_config(self.store.read_config()) != comparable_config(self.config.to_dict()):
+            stored = self.store.read_config()
+            if comparable_config(stored) != comparable_config(self.config.to_dict()):
                 raise ConfigError(
                     f"{self.store.root} holds a run with a different configuration; continue it with "
                     f"`forge resume {self.store.root}` or write this one to another directory"
                 )
+            changes = software_changes(stored.get("resolved", {}).get("software"), software())
+            if changes:
+                log.warning("%s was started under other software (%s): what it finished is kept, and the children "
+                            "trained from here on are this software's", self.store.root, "; ".join(changes))
         else:
             self.store.write_config(resolved_config_dict(self.config))
             state = RunState.initial(n_islands(self.evo, self.method), self.evo.seed)

@@ -86,7 +86,15 @@ def prior_coverage(prior_dir: str | Path) -> dict[str, Any]:
     out["buffer_variant"] = m.get("buffer_variant")
     out["health"] = m.get("health")  # None: made before pretraining checked its own health
     out["exploration"] = buf.meta.get("explore")  # the exploration's summary; None for a buffer without one
+    out["software"] = m.get("software")  # None: made before priors recorded it
     return out
+
+
+def software_line(record: dict[str, Any] | None) -> str:
+    """One line on what made the prior (``forge coverage`` prints it under the table)."""
+    from forge.software import software_text
+
+    return f"made with: {software_text(record)}"
 
 
 def exploration_line(summary: dict[str, Any] | None) -> str:

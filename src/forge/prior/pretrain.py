@@ -34,6 +34,7 @@ from forge.prior.hilp import HILP
 from forge.prior.progress import ProgressBar
 from forge.prior.sf import SFAgent
 from forge.prior.recording import unit_action_scale
+from forge.software import software, software_changes
 from forge.stopping import stopped_by, stops_between_steps
 
 log = logging.getLogger(__name__)
@@ -213,10 +214,15 @@ def _check_run(out: Path, record: dict[str, Any]) -> None:
         diff = [k for k in keys if old.get(k) != record.get(k)]
         recorded = stored_settings(old.get("config", {}))
         diff += changed_settings(exploration_settings(recorded), exploration_settings(stored_settings(record["config"])))
-        if diff and ((out / EXPLORE_DIR).exists() or (out / EXPERT_DIR).exists()):
+        started = (out / EXPLORE_DIR).exists() or (out / EXPERT_DIR).exists()
+        if diff and started:
             raise ForgeError(
                 f"{out} holds a pretraining with different settings ({', '.join(diff)}); pass a fresh --out or the same settings"
             )
+        changes = software_changes(old.get("software"), record["software"])
+        if changes and started:
+            log.warning("%s holds a pretraining begun under other software (%s): its finished phases are kept, and "
+                        "the manifest records the software that finishes it", out, "; ".join(changes))
     atomic_write_json(path, record)
 
 
@@ -296,7 +302,7 @@ def pretrain(
     n_expert = int(expert_episodes if expert_episodes is not None else config.expert_episodes)
     record = {"embodiment": embodiment, "buffer_variant": buffer_variant, "expert": expert,
               "expert_episodes": n_expert if expert else None, "config": config.to_dict(),
-              "explore_from": str(explore_from) if explore_from else None}
+              "explore_from": str(explore_from) if explore_from else None, "software": software()}
     _check_run(out, record)
 
     probe = emb.make_explore_env(0)
@@ -398,6 +404,7 @@ def _manifest(emb: Any, embodiment: str, buffer: EpisodeBuffer, buffer_variant: 
         "health": health.summary(),
         "total_wall_time_s": wall_s,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "software": software(),
     }
     manifest["pretraining_env_steps"] = (manifest["env_steps"] + manifest["expert_transitions"]
                                          + int((provenance or {}).get("upstream_env_steps", 0)))

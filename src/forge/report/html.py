@@ -18,6 +18,7 @@ from forge.evolution.ids import parse_id
 from forge.evolution.store import RunStore
 from forge.io import atomic_write_text
 from forge.report.plots import fitness_figure, write_figure
+from forge.software import software_text
 
 CSS = """
 body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1100px;color:#222}
@@ -170,6 +171,7 @@ def build_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
         ("wall time", f"{costs.get('wall_time_s', 0):.0f} s"),
         ("LLM tokens", tokens_text(tokens)),
         ("failed candidates", costs.get("failed_candidates", 0)),
+        ("made with", software_text(config.get("resolved", {}).get("software"))),
     ):
         parts.append(f"<tr><th>{escape(k)}</th><td>{escape(str(v))}</td></tr>")
     parts.append("</table></section>")

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import os
 import statistics
@@ -32,6 +33,9 @@ from forge.adapt.config import FALL_PROBING, settings_changed
 from forge.errors import ConfigError
 from forge.io import atomic_write_json, read_json
 from forge.numbers import decimals_for
+from forge.software import rows_made_otherwise, software
+
+log = logging.getLogger(__name__)
 
 SPEC_FILE = "spec.json"
 CELLS_FILE = "cells.jsonl"
@@ -381,6 +385,11 @@ def run_calibration(
                                                eval_episodes=spec.eval_episodes) for c, _ in rows_to_train}
     resolved = {name: config.for_task(task).recorded() for name, config in configs.items()}  # as each cell runs
     refuse_changed_cells(out_dir, rows, resolved)
+    made_with = software()
+    stale, changes = rows_made_otherwise(rows, made_with)
+    if stale:
+        log.warning("%s holds %d finished cell(s) made under other software (%s); they are kept beside the new ones",
+                    out_dir, stale, "; ".join(changes))
     done = {(r["candidate"], r["seed"]) for r in rows}
     files = task_file_payload(task_files)
     jobs, cells = [], {}
@@ -401,7 +410,7 @@ def run_calibration(
                "episode_fitness": list(result.evaluation.get("episode_fitness", [])),
                "skill_r2": (result.metrics.get("skill_fits") or [{}])[0].get("r2") if result.ok else None,
                "wall_time_s": result.wall_time_s, "env_steps": result.env_steps,
-               "error": None if result.ok else result.error, "settings": resolved[name]}
+               "error": None if result.ok else result.error, "settings": resolved[name], "software": made_with}
         if result.ok and "keep_best" in result.metrics:  # which networks the cell returned, and why
             row["keep_best"] = {k: v for k, v in result.metrics["keep_best"].items() if k != "scores"}
         _append_line(Path(out_dir) / CELLS_FILE, row)
