@@ -1,4 +1,4 @@
-"""Why does fine-tuning leave a good zero-shot start? Five measurements of a prior's pi(., z*) under one reward.
+"""Why does fine-tuning leave a good zero-shot start? Measurements of a prior's pi(., z*) under one reward.
 
 When pi0 already does what the fitness asks and fine-tuning undoes it, the cause can be the evaluation
 (too few episodes to tell), the skill (the behaviour changes a lot with small changes of z, so every
@@ -19,6 +19,17 @@ and prior:
 6. ``probes``: the start's probe score (the first ``keep_best_probe_steps`` deterministic steps, as the
    probing keeper scores a copy) from the probe start of each of ``--probe-seeds`` fine-tuning seeds:
    their spread is one probe's noise, the size of a ``keep_best_margin`` (docs/adapt.md).
+7. ``reach``: how far the prior's skill space itself goes under this fitness. Skills z* turned by
+   ``--reach-angles`` (``--reach-directions`` each) and ``--reach-random`` skills in uniformly random
+   directions, all at z*'s length, each screened zero-shot on ``--reach-episodes`` episodes; the best
+   ``--reach-recheck`` and z* are then scored again on ``--episodes`` episodes of other seeds, so the
+   screen's luck (the best of many noisy scores is optimistic) is seen. When no skill does much better
+   than z*, the start is limited by what pi0 can do, not by how z* was inferred. With
+   ``--reach-finetune BUDGET`` the skill that rechecked best is then fine-tuned, held as the actor's
+   skill through every refit while the reward's weights are refitted as usual (so the critic values
+   pi(., z) under the reward: psi(s, a, z)^T w), beside the plain fine-tuning from z*, on
+   ``--reach-seeds`` seeds (0, 1, ...: a learning curve's seeds): does a better skill, if a search found
+   it, also end better?
 
 Usage (what benchmarks/RESULTS.md records):
 
@@ -26,6 +37,9 @@ Usage (what benchmarks/RESULTS.md records):
         --reward-file examples/ant_reward.py --prior P --set skill_intercept=true --out ant-start.json
     python benchmarks/start_diagnosis.py --task humanoid-locomotion --task-option fitness_horizon=full \\
         --reward forward_alive --prior P --probe-seeds 20 --out humanoid-start.json
+    python benchmarks/start_diagnosis.py --task humanoid-locomotion --task-option fitness_horizon=full \\
+        --reward forward_alive --prior P --refit-steps 0 --evaluate-steps 0 --pushes --rotations \\
+        --reach-random 40 --reach-angles 15 30 60 --reach-directions 10 --reach-finetune 10000 --out humanoid-reach.json
 
 The JSON goes to ``--out`` (written atomically); a short summary is printed. One torch thread.
 """
@@ -43,6 +57,7 @@ import torch
 
 EVAL_SEED = 10_000  # the evaluation seeds every learner's fitness uses
 TRUNCATED_TAIL = 200  # steps of a truncated episode left out of the critic comparison (4 horizons at 0.98)
+RECHECK_SEED = 20_000  # the reach measurement's second look uses episodes none of the screen's used
 
 
 def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
@@ -62,6 +77,101 @@ def rotated(z: torch.Tensor, degrees: float, generator: torch.Generator) -> torc
     u = u / u.norm() * z.norm()
     angle = math.radians(degrees)
     return math.cos(angle) * z + math.sin(angle) * u
+
+
+def random_direction(z: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """A skill in a uniformly random direction, at z's length."""
+    u = torch.randn(z.shape, generator=generator, dtype=z.dtype)
+    return u / u.norm() * z.norm()
+
+
+def degrees_between(a: torch.Tensor, b: torch.Tensor) -> float:
+    a, b = a.double(), b.double()  # float32 puts a skill 0.03 deg from itself
+    cosine = float(a @ b / (a.norm() * b.norm()))
+    return math.degrees(math.acos(max(-1.0, min(1.0, cosine))))
+
+
+def reach_candidates(z: torch.Tensor, angles: list[float], directions: int, random: int,
+                     generator: torch.Generator) -> list[tuple[str, torch.Tensor]]:
+    """The skills the reach measurement screens, z* first, each with a label that says where it came from."""
+    out = [("z*", z)]
+    for degrees in angles:
+        out += [(f"turned {degrees:g} deg #{k}", rotated(z, degrees, generator)) for k in range(directions)]
+    out += [(f"random #{k}", random_direction(z, generator)) for k in range(random)]
+    return out
+
+
+def held_skill_tuner(prior, task, reward, config, skill: torch.Tensor, seed: int):
+    """A fine-tuner whose actor acts with ``skill`` from the first step to the last: refits of z* change the
+    reward's weights (``fit.z``) the critic values actions with, never the skill (``fit.z_hat``)."""
+    from forge.adapt.finetune import SFFineTuner
+
+    class HeldSkillFineTuner(SFFineTuner):
+        def __init__(self) -> None:
+            super().__init__(prior, task, reward, config, seed=seed)
+            self.held = skill.to(self.fit.z_hat)
+            self.fit = dataclasses.replace(self.fit, z_hat=self.held)
+
+        def refit(self, online, start: int, stop: int) -> None:
+            super().refit(online, start, stop)
+            self.fit = dataclasses.replace(self.fit, z_hat=self.held)
+
+    return HeldSkillFineTuner()
+
+
+def finetune_from(prior, task, reward, config, skills: dict[str, torch.Tensor | None], budget: int, seeds: int,
+                  episodes: int) -> dict[str, Any]:
+    """Fitness after ``budget`` env steps of fine-tuning, per seed, from each skill (None: z*, the plain
+    fine-tuner), scored on the evaluation episodes as a learning curve's mark is."""
+    from forge.adapt.finetune import SFFineTuner
+    from forge.tasks import evaluate
+
+    out = {"budget": budget, "episodes": episodes, "starts": {}}
+    for label, skill in skills.items():
+        rows = []
+        for seed in range(seeds):
+            tuner = (SFFineTuner(prior, task, reward, config, seed=seed) if skill is None
+                     else held_skill_tuner(prior, task, reward, config, skill, seed))
+            tuner.train(budget)
+            kept = tuner.keeper and tuner.keeper.choice()
+            rows.append({"seed": seed, "fitness": evaluate(task, tuner.returned_policy(), episodes, seed=EVAL_SEED).fitness,
+                         "kept_from": getattr(kept, "env_steps", None),
+                         # None for the plain fine-tuner, whose skill follows the refits of z*
+                         "skill_held": None if skill is None else bool(torch.equal(tuner.fit.z_hat.cpu(), skill.cpu()))})
+        out["starts"][label] = {"seeds": rows, "mean": float(np.mean([r["fitness"] for r in rows]))}
+    return out
+
+
+def skill_reach(tuner, task, reward, angles: list[float], directions: int, random: int, screen_episodes: int,
+                recheck: int, recheck_episodes: int, generator: torch.Generator
+                ) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+    """Screen the candidates of :func:`reach_candidates` zero-shot, then score the best ``recheck`` and z*
+    again on fresh episodes (:data:`RECHECK_SEED`); the measurement, and the rechecked skills by label."""
+    from forge.adapt.policy import skill_policy
+    from forge.tasks.rollout import rollout
+
+    z_star = tuner.fit.z_hat.cpu()
+
+    def score(z: torch.Tensor, episodes: int, seed: int) -> dict[str, Any]:
+        eps = rollout(task, skill_policy(tuner.actor, z.to(tuner.device), task, tuner.device), episodes, seed=seed)
+        return summary(describe(task, reward, eps))
+
+    screened = []
+    for label, z in reach_candidates(z_star, angles, directions, random, generator):
+        s = score(z, screen_episodes, EVAL_SEED)
+        screened.append({"label": label, "degrees": degrees_between(z, z_star), "fitness": s["fitness"],
+                         "return": s["return"], "length": float(np.mean([e["length"] for e in s["episodes"]])), "z": z})
+    ranked = sorted(screened, key=lambda c: -c["fitness"])
+    second = [c for c in ranked if c["label"] != "z*"][:recheck] + [screened[0]]
+    rechecked = [{"label": c["label"], "screen_fitness": c["fitness"], **score(c["z"], recheck_episodes, RECHECK_SEED)}
+                 for c in second]
+    others = [c["fitness"] for c in screened[1:]]
+    best = max(rechecked, key=lambda c: c["fitness"])
+    result = {"screen_episodes": screen_episodes, "recheck_episodes": recheck_episodes,
+              "screened": [{k: v for k, v in c.items() if k != "z"} for c in ranked],
+              "share_above_z_star": float(np.mean([f > screened[0]["fitness"] for f in others])) if others else float("nan"),
+              "rechecked": rechecked, "best_rechecked": {k: v for k, v in best.items() if k != "episodes"}}
+    return result, {c["label"]: c["z"] for c in second}
 
 
 def describe(task, reward, episodes) -> list[dict[str, float]]:
@@ -162,7 +272,7 @@ def probe_spread(task, policy, steps: int, seeds: int) -> dict[str, Any]:
 
 def diagnose(task, reward, prior, config, episodes: int, rotations: list[float], directions: int,
              evaluate_steps: int, pushes: list[float], seed: int = 0, refit_steps: int = 0,
-             probe_seeds: int = 0) -> dict[str, Any]:
+             probe_seeds: int = 0, reach: dict[str, Any] | None = None) -> dict[str, Any]:
     from forge.adapt.finetune import SFFineTuner
     from forge.adapt.policy import skill_policy
     from forge.tasks.rollout import rollout
@@ -183,6 +293,14 @@ def diagnose(task, reward, prior, config, episodes: int, rotations: list[float],
             z = rotated(tuner.fit.z_hat.cpu(), degrees, generator).to(tuner.device)
             eps = rollout(task, skill_policy(tuner.actor, z, task, tuner.device), episodes, seed=EVAL_SEED)
             out["rotations"].append({"degrees": degrees, "direction": k, **summary(describe(task, reward, eps))})
+    if reach and (reach["random"] or (reach["angles"] and reach["directions"])):  # before training moves the actor
+        out["reach"], skills = skill_reach(tuner, task, reward, reach["angles"], reach["directions"], reach["random"],
+                                           reach["episodes"], reach["recheck"], episodes, generator)
+        best = out["reach"]["best_rechecked"]["label"]
+        if reach.get("finetune"):
+            starts = {"z*": None} if best == "z*" else {"z*": None, best: skills[best]}
+            out["reach"]["finetuned"] = finetune_from(prior, task, reward, config, starts, reach["finetune"],
+                                                      reach["seeds"], episodes)
     if refit_steps:
         out["refit"] = refit_turn(prior, task, reward, config, refit_steps, episodes, seed)
     tuner.train(evaluate_steps)
@@ -196,15 +314,18 @@ def diagnose(task, reward, prior, config, episodes: int, rotations: list[float],
 
 
 def print_summary(result: dict[str, Any]) -> None:
+    from forge.numbers import decimals_for
+
     zs = result["zero_shot"]
+    f = decimals_for([zs["fitness"]])  # the humanoid's 0.028 m/s would read 0.03 at two decimals
     print(f"skill fit R^2 {result['skill_r2']:.2f}")
-    print(f"zero-shot: fitness {zs['fitness']:.2f} (per episode " +
-          " / ".join(f"{e['fitness']:.2f}" for e in zs["episodes"]) + f"), return {zs['return']:.1f}")
+    print(f"zero-shot: fitness {zs['fitness']:.{f}f} (per episode " +
+          " / ".join(f"{e['fitness']:.{f}f}" for e in zs["episodes"]) + f"), return {zs['return']:.1f}")
     for r in result["rotations"]:
-        print(f"z* turned {r['degrees']:g} deg, direction {r['direction']}: fitness {r['fitness']:.2f}, return {r['return']:.1f}")
+        print(f"z* turned {r['degrees']:g} deg, direction {r['direction']}: fitness {r['fitness']:.{f}f}, return {r['return']:.1f}")
     if "refit" in result:
         r = result["refit"]
-        print(f"refits over {r['steps']} steps turned z* by {r['degrees']:.1f} deg: fitness {r['fitness']:.2f}, "
+        print(f"refits over {r['steps']} steps turned z* by {r['degrees']:.1f} deg: fitness {r['fitness']:.{f}f}, "
               f"return {r['return']:.1f}")
     c = result["critic"]
     if c.get("steps_compared"):
@@ -214,9 +335,21 @@ def print_summary(result: dict[str, Any]) -> None:
         p = result["probes"]
         print(f"the start probed ({p['steps'] or 'whole'} steps) from {len(p['scores'])} fine-tuning seeds' starts: "
               f"mean {p['mean']:.4f}, std {p['std']:.4f} (one probe's noise: a keep_best_margin of about that)")
+    if "reach" in result:
+        r = result["reach"]
+        best, z_star = r["screened"][0], next(c for c in r["screened"] if c["label"] == "z*")
+        print(f"skill reach, {len(r['screened'])} skills on {r['screen_episodes']} episodes each: z* {z_star['fitness']:.{f}f}, "
+              f"best {best['fitness']:.{f}f} ({best['label']}), {r['share_above_z_star']:.0%} of the others above z*")
+        for c in r["rechecked"]:
+            print(f"  rechecked on {r['recheck_episodes']} other episodes: {c['label']}: {c['fitness']:.{f}f} "
+                  f"(screened {c['screen_fitness']:.{f}f})")
+        if "finetuned" in r:
+            for label, start in r["finetuned"]["starts"].items():
+                print(f"  fine-tuned {r['finetuned']['budget']} steps from {label}: " +
+                      " / ".join(f"{row['fitness']:.{f}f}" for row in start["seeds"]) + f", mean {start['mean']:.{f}f}")
     for p in result["pushes"]:
         effort = np.mean([e["mean_sq_action"] for e in p["episodes"]])
-        print(f"actions pushed {p['step']:g} along dQ/da: return {p['return']:.1f}, fitness {p['fitness']:.2f}, "
+        print(f"actions pushed {p['step']:g} along dQ/da: return {p['return']:.1f}, fitness {p['fitness']:.{f}f}, "
               f"mean squared action {effort:.2f}")
 
 
@@ -239,9 +372,22 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--pushes", nargs="*", type=float, default=[0.05, 0.2, 0.5])
     parser.add_argument("--probe-seeds", type=int, default=0,
                         help="probe the start from this many fine-tuning seeds' probe starts (0: not measured)")
+    parser.add_argument("--reach-random", type=int, default=0,
+                        help="skills in uniformly random directions for the reach measurement (0 and no angles: none)")
+    parser.add_argument("--reach-angles", nargs="*", type=float, default=[], metavar="DEGREES",
+                        help="angles z* is turned by for the reach measurement")
+    parser.add_argument("--reach-directions", type=int, default=10, help="random directions per reach angle")
+    parser.add_argument("--reach-episodes", type=int, default=2, help="episodes that screen each reach skill")
+    parser.add_argument("--reach-recheck", type=int, default=5, help="best screened skills scored again, with z*")
+    parser.add_argument("--reach-finetune", type=int, default=0, metavar="BUDGET",
+                        help="fine-tune from the best rechecked skill (held) and from z*, this many env steps (0: not)")
+    parser.add_argument("--reach-seeds", type=int, default=3, help="fine-tuning seeds of --reach-finetune")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="start_diagnosis.json")
     args = parser.parse_args(argv)
+    if args.reach_finetune and not (args.reach_random or (args.reach_angles and args.reach_directions)):
+        raise SystemExit("--reach-finetune fine-tunes the best skill of the reach measurement: "
+                         "give it skills with --reach-random N or --reach-angles DEGREES")
 
     from forge.adapt import AdaptConfig
     from forge.adapt.reward_env import CandidateReward
@@ -269,7 +415,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     except (ForgeError, OSError) as exc:
         raise SystemExit(str(exc)) from None
     result = diagnose(task, reward, prior, config, args.episodes, args.rotations, args.directions,
-                      args.evaluate_steps, args.pushes, args.seed, args.refit_steps, args.probe_seeds)
+                      args.evaluate_steps, args.pushes, args.seed, args.refit_steps, args.probe_seeds,
+                      {"random": args.reach_random, "angles": args.reach_angles, "directions": args.reach_directions,
+                       "episodes": args.reach_episodes, "recheck": args.reach_recheck,
+                       "finetune": args.reach_finetune, "seeds": args.reach_seeds})
     atomic_write_json(args.out, result)
     print_summary(result)
     return result
