@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from forge.software import describe_source, rows_made_otherwise, software, software_changes, source_commit, versions
+from forge.software import (describe_source, rows_made_otherwise, software, software_changes, software_text,
+                            source_commit, versions)
 
 
 needs_git = pytest.mark.skipif(shutil.which("git") is None, reason="git is not installed")
@@ -123,10 +124,25 @@ def test_a_run_records_its_software_and_a_resume_under_other_software_says_so(tm
     assert "other software" not in caplog.text
     stored["resolved"]["software"]["forge"] = "0.0.1"
     config_path.write_text(json.dumps(stored))
+    caplog.clear()
     with caplog.at_level(logging.WARNING, logger="forge.evolution.loop"):
         resume_run(outcome.run_dir, designer=SyntheticDesigner(), executor=InProcessExecutor(), generations=4)
-    assert f"started under other software (forge: 0.0.1 -> {versions()['forge']}" in caplog.text
-    assert json.loads(config_path.read_text())["resolved"]["software"]["forge"] == "0.0.1"  # the record stays
+    assert f"last run under other software (forge: 0.0.1 -> {versions()['forge']}" in caplog.text
+    assert "trained from generation 3 on" in caplog.text
+    resolved = json.loads(config_path.read_text())["resolved"]
+    assert resolved["software"]["forge"] == "0.0.1"  # what started it stays recorded
+    assert resolved["resumed_under"] == [{"generation": 3, "software": json.loads(json.dumps(software()))}]
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="forge.evolution.loop"):  # the same software again: no news
+        resume_run(outcome.run_dir, designer=SyntheticDesigner(), executor=InProcessExecutor(), generations=5)
+    assert "other software" not in caplog.text
+    assert len(json.loads(config_path.read_text())["resolved"]["resumed_under"]) == 1
+
+    from forge.report.html import made_with
+
+    assert made_with(resolved) == (f"{software_text(resolved['software'])}; from generation 3: "
+                                   f"{software_text(software())}")
+    assert made_with({}) == "not recorded (made before results recorded their software)"
 
 
 @pytest.mark.parametrize("recorded", [True, False])

@@ -19,7 +19,7 @@ from forge.evolution.planning import island_capacity, n_islands
 from forge.evolution.store import RunStore
 from forge.execution.base import Executor
 from forge.io import read_json
-from forge.software import software
+from forge.software import software, software_changes
 
 
 def build_designer(config: RunConfig, store: RunStore) -> RewardDesigner:
@@ -80,6 +80,23 @@ def pretraining_env_steps(prior_dir: str | None) -> int:
 def _without_secrets(llm: Mapping[str, Any] | None) -> dict[str, Any]:
     """A run's llm settings without the API key, which comes from the environment and is never stored."""
     return {k: v for k, v in dict(llm or {}).items() if k != "api_key"}
+
+
+def software_on_resume(stored: Mapping[str, Any], now: Mapping[str, Any], generation: int
+                       ) -> tuple[list[str], dict[str, Any] | None]:
+    """What changed since the software that last ran a stored run (``resolved.software`` when it started,
+    the last of ``resolved.resumed_under`` since), and the config to store with ``now`` added as the
+    software that runs it from ``generation`` on (None when nothing changed). So a run resumed under
+    new code warns once, and its record lists every software that trained some of its children."""
+    resolved = stored.get("resolved", {})
+    resumes = list(resolved.get("resumed_under", []))
+    last = resumes[-1]["software"] if resumes else resolved.get("software")
+    changes = software_changes(last, now)
+    if not changes:
+        return [], None
+    updated = dict(stored, resolved=dict(resolved, resumed_under=resumes + [{"generation": int(generation),
+                                                                               "software": dict(now)}]))
+    return changes, updated
 
 
 def comparable_config(d: Mapping[str, Any]) -> dict[str, Any]:

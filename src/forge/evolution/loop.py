@@ -46,6 +46,7 @@ from forge.evolution.assembly import (
     comparable_config,
     pretraining_env_steps,
     resolved_config_dict,
+    software_on_resume,
 )
 from forge.evolution.config import RunConfig
 from forge.evolution.preflight import preflight
@@ -55,7 +56,7 @@ from forge.evolution.store import RunStore
 from forge.execution.base import Executor, JobStream
 from forge.execution.jobs import CandidateJob, task_file_payload
 from forge.rewards.stats import format_component_stats
-from forge.software import software, software_changes
+from forge.software import software
 from forge.stopping import stopped_by
 from forge.tasks.holding import describe_held_pose
 from forge.tasks.spec import TaskSpec
@@ -168,10 +169,12 @@ class Evolution:
                     f"{self.store.root} holds a run with a different configuration; continue it with "
                     f"`forge resume {self.store.root}` or write this one to another directory"
                 )
-            changes = software_changes(stored.get("resolved", {}).get("software"), software())
-            if changes:
-                log.warning("%s was started under other software (%s): what it finished is kept, and the children "
-                            "trained from here on are this software's", self.store.root, "; ".join(changes))
+            changes, updated = software_on_resume(stored, software(), state.generation)
+            if updated is not None:
+                self.store.write_config(updated)
+                log.warning("%s was last run under other software (%s): what it finished is kept, the children "
+                            "trained from generation %d on are this software's, and config.json records it",
+                            self.store.root, "; ".join(changes), state.generation)
         else:
             self.store.write_config(resolved_config_dict(self.config))
             state = RunState.initial(n_islands(self.evo, self.method), self.evo.seed)

@@ -138,6 +138,13 @@ def studies_table(rows: list[dict[str, Any]], first_column: str | None = None) -
     return "".join(parts)
 
 
+def made_with(resolved: dict[str, Any]) -> str:
+    """The software that started a run and each that resumed it under other code, in a few words."""
+    parts = [software_text(resolved.get("software"))]
+    parts += [f"from generation {r['generation']}: {software_text(r.get('software'))}" for r in resolved.get("resumed_under", [])]
+    return "; ".join(parts)
+
+
 def build_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
     """Write ``report.html`` and ``fitness.png``/``.svg`` into the run directory (or ``out``); return the HTML path."""
     store = RunStore(run_dir)
@@ -171,7 +178,7 @@ def build_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
         ("wall time", f"{costs.get('wall_time_s', 0):.0f} s"),
         ("LLM tokens", tokens_text(tokens)),
         ("failed candidates", costs.get("failed_candidates", 0)),
-        ("made with", software_text(config.get("resolved", {}).get("software"))),
+        ("made with", made_with(config.get("resolved", {}))),
     ):
         parts.append(f"<tr><th>{escape(k)}</th><td>{escape(str(v))}</td></tr>")
     parts.append("</table></section>")
