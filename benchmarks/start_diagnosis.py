@@ -142,29 +142,35 @@ def finetune_from(prior, task, reward, config, skills: dict[str, torch.Tensor | 
     return out
 
 
+def skill_score(tuner, task, reward, z: torch.Tensor, episodes: int, seed: int = EVAL_SEED) -> dict[str, Any]:
+    """:func:`summary` of the tuner's actor acting deterministically with skill ``z``."""
+    from forge.adapt.policy import skill_policy
+    from forge.tasks.rollout import rollout
+
+    eps = rollout(task, skill_policy(tuner.actor, z.to(tuner.device), task, tuner.device), episodes, seed=seed)
+    return summary(describe(task, reward, eps))
+
+
+def reach_wanted(random: int, angles: list[float], directions: int) -> bool:
+    """Whether the reach measurement has any skill to screen besides z*."""
+    return bool(random or (angles and directions))
+
+
 def skill_reach(tuner, task, reward, angles: list[float], directions: int, random: int, screen_episodes: int,
                 recheck: int, recheck_episodes: int, generator: torch.Generator
                 ) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
     """Screen the candidates of :func:`reach_candidates` zero-shot, then score the best ``recheck`` and z*
     again on fresh episodes (:data:`RECHECK_SEED`); the measurement, and the rechecked skills by label."""
-    from forge.adapt.policy import skill_policy
-    from forge.tasks.rollout import rollout
-
     z_star = tuner.fit.z_hat.cpu()
-
-    def score(z: torch.Tensor, episodes: int, seed: int) -> dict[str, Any]:
-        eps = rollout(task, skill_policy(tuner.actor, z.to(tuner.device), task, tuner.device), episodes, seed=seed)
-        return summary(describe(task, reward, eps))
-
     screened = []
     for label, z in reach_candidates(z_star, angles, directions, random, generator):
-        s = score(z, screen_episodes, EVAL_SEED)
+        s = skill_score(tuner, task, reward, z, screen_episodes)
         screened.append({"label": label, "degrees": degrees_between(z, z_star), "fitness": s["fitness"],
                          "return": s["return"], "length": float(np.mean([e["length"] for e in s["episodes"]])), "z": z})
     ranked = sorted(screened, key=lambda c: -c["fitness"])
     second = [c for c in ranked if c["label"] != "z*"][:recheck] + [screened[0]]
-    rechecked = [{"label": c["label"], "screen_fitness": c["fitness"], **score(c["z"], recheck_episodes, RECHECK_SEED)}
-                 for c in second]
+    rechecked = [{"label": c["label"], "screen_fitness": c["fitness"],
+                  **skill_score(tuner, task, reward, c["z"], recheck_episodes, RECHECK_SEED)} for c in second]
     others = [c["fitness"] for c in screened[1:]]
     best = max(rechecked, key=lambda c: c["fitness"])
     result = {"screen_episodes": screen_episodes, "recheck_episodes": recheck_episodes,
@@ -274,7 +280,6 @@ def diagnose(task, reward, prior, config, episodes: int, rotations: list[float],
              evaluate_steps: int, pushes: list[float], seed: int = 0, refit_steps: int = 0,
              probe_seeds: int = 0, reach: dict[str, Any] | None = None) -> dict[str, Any]:
     from forge.adapt.finetune import SFFineTuner
-    from forge.adapt.policy import skill_policy
     from forge.tasks.rollout import rollout
 
     torch.manual_seed(seed)
@@ -290,10 +295,9 @@ def diagnose(task, reward, prior, config, episodes: int, rotations: list[float],
     out["rotations"] = []
     for degrees in rotations:
         for k in range(directions):
-            z = rotated(tuner.fit.z_hat.cpu(), degrees, generator).to(tuner.device)
-            eps = rollout(task, skill_policy(tuner.actor, z, task, tuner.device), episodes, seed=EVAL_SEED)
-            out["rotations"].append({"degrees": degrees, "direction": k, **summary(describe(task, reward, eps))})
-    if reach and (reach["random"] or (reach["angles"] and reach["directions"])):  # before training moves the actor
+            z = rotated(tuner.fit.z_hat.cpu(), degrees, generator)
+            out["rotations"].append({"degrees": degrees, "direction": k, **skill_score(tuner, task, reward, z, episodes)})
+    if reach and reach_wanted(reach["random"], reach["angles"], reach["directions"]):  # before training moves the actor
         out["reach"], skills = skill_reach(tuner, task, reward, reach["angles"], reach["directions"], reach["random"],
                                            reach["episodes"], reach["recheck"], episodes, generator)
         best = out["reach"]["best_rechecked"]["label"]
@@ -385,7 +389,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="start_diagnosis.json")
     args = parser.parse_args(argv)
-    if args.reach_finetune and not (args.reach_random or (args.reach_angles and args.reach_directions)):
+    if args.reach_finetune and not reach_wanted(args.reach_random, args.reach_angles, args.reach_directions):
         raise SystemExit("--reach-finetune fine-tunes the best skill of the reach measurement: "
                          "give it skills with --reach-random N or --reach-angles DEGREES")
 

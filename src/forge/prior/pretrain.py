@@ -336,7 +336,7 @@ def pretrain(
             f"and the training so far are kept in {out}: run the same forge pretrain command to continue") from None
     atomic_write_text(out / METRICS_FILE, "\n".join(rows) + ("\n" if rows else ""))
     manifest = _manifest(emb, embodiment, buffer, buffer_variant, expert, explore_from, provenance, summary,
-                         centre, half, health, time.perf_counter() - t_start)
+                         centre, half, health, time.perf_counter() - t_start, record["software"])
     prior = trainer.to_prior(config, manifest)
     prior.save(out)
     checkpoint_path.unlink(missing_ok=True)  # the prior is complete (manifest written last)
@@ -385,7 +385,8 @@ def _phase_buffers(out: Path, embodiment: str, config: PriorConfig, buffer_varia
 
 def _manifest(emb: Any, embodiment: str, buffer: EpisodeBuffer, buffer_variant: str, expert: str | None,
               explore_from: str | Path | None, provenance: Mapping[str, Any] | None, summary: dict[str, Any],
-              centre: np.ndarray, half: np.ndarray, health: HealthMonitor, wall_s: float) -> dict[str, Any]:
+              centre: np.ndarray, half: np.ndarray, health: HealthMonitor, wall_s: float,
+              made_with: dict[str, Any]) -> dict[str, Any]:
     from forge.tasks import embodiment_tasks
 
     manifest = {
@@ -404,7 +405,7 @@ def _manifest(emb: Any, embodiment: str, buffer: EpisodeBuffer, buffer_variant: 
         "health": health.summary(),
         "total_wall_time_s": wall_s,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "software": software(),
+        "software": made_with,  # this session's, read once when it began (pretrain.json holds the same)
     }
     manifest["pretraining_env_steps"] = (manifest["env_steps"] + manifest["expert_transitions"]
                                          + int((provenance or {}).get("upstream_env_steps", 0)))
