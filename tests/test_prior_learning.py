@@ -230,3 +230,43 @@ def test_explore_envs_reuse_only_cycling_factories():
     assert other.cycle is None
     other.get(5)
     assert made[-1] == "ForgeTestLine-v1"  # built fresh for that episode
+
+
+@pytest.mark.parametrize("sf_terminations", [1, 0])
+def test_sf_terminations_decides_whether_psi_bootstraps_through_a_fall(sf_terminations):
+    """With ``sf_terminations=1`` ψ's targets stop at terminated rows (not_done 0 there); with 0 every
+    row bootstraps, so a fall is valued by the state it reaches rather than by nothing."""
+    from forge.prior import PriorConfig
+    from forge.prior.pretrain import PriorTrainer
+
+    buf = EpisodeBuffer(1, 1, {})
+    walk = random_walk_buffer(episodes=6, length=20)
+    for e in range(6):  # every episode ends in a termination
+        sl = slice(20 * e, 20 * (e + 1))
+        buf.add_episode(walk.observations[sl], walk.actions[sl], walk.next_observations[sl], True, False)
+    cfg = PriorConfig.from_preset("cpu", feature_dim=4, hidden_dim=16, batch_size=120, cov_refresh=10, cov_samples=60,
+                                  sf_terminations=sf_terminations, **{"phi.hidden_dim": 16})
+    trainer = PriorTrainer(buf, cfg, np.zeros(1, np.float32), np.ones(1, np.float32))
+    seen = []
+    update = trainer.agent.update
+
+    def recording_update(obs, act, nxt, not_done, *args, **kwargs):
+        seen.append(not_done.clone())
+        return update(obs, act, nxt, not_done, *args, **kwargs)
+
+    trainer.agent.update = recording_update
+    for _ in range(5):
+        trainer.step()
+    not_done = torch.cat(seen)
+    if sf_terminations:
+        assert set(not_done.tolist()) == {0.0, 1.0} and 0 < (not_done == 0).sum() < len(not_done) // 5
+    else:
+        assert bool((not_done == 1.0).all())
+
+
+def test_sf_terminations_is_checked():
+    from forge.errors import ConfigError
+    from forge.prior import PriorConfig
+
+    with pytest.raises(ConfigError, match="sf_terminations must be 0 or 1"):
+        PriorConfig.from_preset("cpu", sf_terminations=2)

@@ -138,6 +138,10 @@ class PriorConfig:
     noise_clip: float = 0.3
     actor_update_every: int = 2  # TD3's delayed actor update (the exploration agent's too)
     bc_alpha: float = 2.5  # TD3+BC weight of the offline actor's Q term (0 disables the behaviour-cloning pull)
+    # 1: a terminated buffer row ends psi's bootstrap, so for a skill whose reward phi~^T z is mostly
+    # negative ending the episode (a fall) is the best it can do; 0: psi bootstraps through the row, so
+    # a fall is valued by the state it reaches rather than by nothing (docs/prior.md)
+    sf_terminations: int = 1
     cov_refresh: int = 1000
     cov_samples: int = 10_000
     batch_size: int = 256
@@ -163,6 +167,8 @@ class PriorConfig:
             raise ConfigError(f"gamma must lie strictly between 0 and 1, got {self.gamma}")
         if self.train_steps < 0:
             raise ConfigError(f"train_steps must be >= 0, got {self.train_steps}")
+        if self.sf_terminations not in (0, 1):
+            raise ConfigError(f"sf_terminations must be 0 or 1, got {self.sf_terminations}")
         if self.device not in ("auto", "cpu") and not self.device.startswith("cuda"):
             raise ConfigError(f"device must be auto, cpu or cuda[:N], got {self.device!r}")
 

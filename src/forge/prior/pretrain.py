@@ -143,7 +143,8 @@ class PriorTrainer:
         out = self.hilp.update(obs, nxt, data.obs[goals], (goals == idx).float())
         feats = self.hilp.features(nxt)
         z = self.agent.sample_z(feats, self.cov_pinv, self.gen)
-        out.update(self.agent.update(obs, data.actions[idx], nxt, 1.0 - data.terminated[idx], feats, z, generator=self.gen))
+        not_done = 1.0 - data.terminated[idx] * c.sf_terminations  # exactly 1 - terminated under the default
+        out.update(self.agent.update(obs, data.actions[idx], nxt, not_done, feats, z, generator=self.gen))
         self.steps += 1
         return out
 
