@@ -10,6 +10,7 @@ from forge.adapt.config import AdaptConfig
 from forge.adapt.checkpoint import Checkpoint
 from forge.execution import CandidateJob, SerialExecutor, make_executor
 from forge.execution.jobs import payload_to_result, result_to_payload, run_job
+from forge.software import software
 from forge.testing.synthetic import TRAINER, reward_source, train
 
 
@@ -58,6 +59,7 @@ def test_inherited_checkpoint_reaches_the_learner_and_returns_as_bytes():
     finally:
         ex.close()
     assert results["child"].metrics["skill_in"] == 2.0
+    assert results["child"].metrics["worker_software"] == software()  # what the worker ran, for the record
     assert results["child"].fitness > results["fresh"].fitness + 1.9
     assert float(results["child"].checkpoint.tensors["skill"][0]) == results["child"].fitness
 

@@ -133,6 +133,8 @@ def test_pretrain_stopped_by_sigterm_resumes_to_the_uninterrupted_prior(referenc
         prior = pretrain("cheetah", cfg, out, progress=False)
     assert f"begun under other software (forge: 0.0.1 -> {record['software']['forge']})" in caplog.text
     assert prior.manifest["software"] == record["software"]  # the software that finished it
+    assert prior.manifest["earlier_software"] == [dict(record["software"], forge="0.0.1")]  # and what began it
+    assert json.loads((out / RUN_FILE).read_text())["earlier_software"] == prior.manifest["earlier_software"]
     assert (out / "networks.safetensors").read_bytes() == (reference / "networks.safetensors").read_bytes()
     assert not (out / TRAIN_CHECKPOINT).exists()  # gone once the prior is written
     assert prior.manifest["training"]["train"]["grad_steps"] == 120

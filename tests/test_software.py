@@ -154,3 +154,13 @@ def test_coverage_says_what_made_a_prior(recorded):
     line = software_line(made if recorded else None)
     assert line == ("made with: forge 0.1.0, torch 2.13.0, mujoco 3.3.0 (source cccccccccc with uncommitted changes 0f0f0f0f)"
                     if recorded else "made with: not recorded (made before results recorded their software)")
+
+
+def test_coverage_names_the_software_that_began_a_resumed_prior():
+    from forge.prior.coverage import software_line
+
+    old, mid, new = ({"forge": v, "torch": "2.13.0", "mujoco": "3.3.0"} for v in ("0.1.0", "0.1.1", "0.2.0"))
+    assert software_line(new, [old, mid]) == ("made with: forge 0.2.0, torch 2.13.0, mujoco 3.3.0; begun under "
+                                              "forge 0.1.0, torch 2.13.0, mujoco 3.3.0, then forge 0.1.1, "
+                                              "torch 2.13.0, mujoco 3.3.0")
+    assert software_line(new, []) == software_line(new)  # a prior pretrained in one go

@@ -279,3 +279,28 @@ def test_a_resume_keeps_cells_made_under_other_software_and_says_so(prior_dir, t
     with caplog.at_level(logging.WARNING, logger="forge.studies.calibration"):
         assert run_calibration(prior_dir, spec, REWARD, out, on_cell=trained.append).rows == [older] and not trained
     assert f"1 finished cell(s) made under other software (torch: 2.0.0 -> {software()['torch']})" in caplog.text
+
+
+def test_a_cell_records_the_software_of_the_worker_that_trained_it(prior_dir, tmp_path):
+    """On a cluster a worker may run other code than the driver: each cell keeps its worker's record."""
+    from forge.execution import DEFAULT_TRAINER
+    from forge.execution.jobs import payload_to_result, run_job
+    from forge.prior.artifact import open_prior
+    from forge.software import software
+
+    worker = dict(software(), forge="9.9.9")
+
+    class OtherWorker:  # trains in this process, as a worker that reports other software would
+        def run(self, jobs, on_result, on_event=None):
+            prior = open_prior(prior_dir, "cheetah")
+            for job in jobs:
+                on_result(job, payload_to_result(dict(run_job(job, DEFAULT_TRAINER, prior), worker_software=worker)))
+
+        def close(self):
+            pass
+
+    torch.set_num_threads(1)
+    spec = _spec(candidates=(Candidate("preset", FAST),), seeds=(0,), zero_shot=False)
+    (row,) = run_calibration(prior_dir, spec, REWARD, tmp_path / "calibration", executor=OtherWorker()).rows
+    assert row["software"] == worker
+    assert json.loads((tmp_path / "calibration" / CELLS_FILE).read_text())["software"]["forge"] == "9.9.9"

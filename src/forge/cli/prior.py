@@ -100,4 +100,4 @@ def register(app: typer.Typer) -> None:
         out.print(exploration_line(report.get("exploration")), highlight=False)
         out.print(health_line(report.get("health")), highlight=False)
         out.print(settings_line(body), highlight=False)
-        out.print(software_line(report.get("software")), highlight=False)
+        out.print(software_line(report.get("software"), report.get("earlier_software")), highlight=False)

@@ -24,6 +24,7 @@ from forge.adapt.config import AdaptConfig
 from forge.adapt.checkpoint import Checkpoint
 from forge.errors import ConfigError
 from forge.io import atomic_write_text
+from forge.software import software
 
 if TYPE_CHECKING:  # signatures only: the prior package imports torch and gymnasium
     from forge.prior.artifact import SkillPrior
@@ -213,6 +214,7 @@ def result_to_payload(result: CandidateResult) -> dict[str, Any]:
         "wall_time_s": float(result.wall_time_s),
         "error": result.error,
         "worker_pid": os.getpid(),
+        "worker_software": software(),  # the process that trained it: on a cluster, not the driver's
     }
 
 
@@ -227,7 +229,7 @@ def payload_to_result(payload: Mapping[str, Any]) -> CandidateResult:
     if error is not None:
         fitness = 0.0
     metrics = dict(payload.get("metrics") or {})
-    for key in ("worker_pid", "worker_node"):
+    for key in ("worker_pid", "worker_node", "worker_software"):
         if key in payload:
             metrics.setdefault(key, payload[key])
     return CandidateResult(

@@ -87,14 +87,19 @@ def prior_coverage(prior_dir: str | Path) -> dict[str, Any]:
     out["health"] = m.get("health")  # None: made before pretraining checked its own health
     out["exploration"] = buf.meta.get("explore")  # the exploration's summary; None for a buffer without one
     out["software"] = m.get("software")  # None: made before priors recorded it
+    out["earlier_software"] = m.get("earlier_software", [])  # a resumed pretraining's earlier softwares
     return out
 
 
-def software_line(record: dict[str, Any] | None) -> str:
-    """One line on what made the prior (``forge coverage`` prints it under the table)."""
+def software_line(record: dict[str, Any] | None, earlier: list[dict[str, Any]] | None = None) -> str:
+    """One line on what made the prior (``forge coverage`` prints it under the table); a pretraining
+    resumed under other software names what began it too, since its buffer holds that software's steps."""
     from forge.software import software_text
 
-    return f"made with: {software_text(record)}"
+    line = f"made with: {software_text(record)}"
+    if earlier:
+        line += "; begun under " + ", then ".join(software_text(r) for r in earlier)
+    return line
 
 
 def exploration_line(summary: dict[str, Any] | None) -> str:

@@ -221,9 +221,13 @@ def _check_run(out: Path, record: dict[str, Any]) -> None:
                 f"{out} holds a pretraining with different settings ({', '.join(diff)}); pass a fresh --out or the same settings"
             )
         changes = software_changes(old.get("software"), record["software"])
+        earlier = list(old.get("earlier_software", [])) if started else []
         if changes and started:
             log.warning("%s holds a pretraining begun under other software (%s): its finished phases are kept, and "
-                        "the manifest records the software that finishes it", out, "; ".join(changes))
+                        "the manifest records both softwares", out, "; ".join(changes))
+            earlier.append(old["software"])
+        if earlier:  # every software that ran some of it before this one, oldest first
+            record["earlier_software"] = earlier
     atomic_write_json(path, record)
 
 
@@ -337,7 +341,8 @@ def pretrain(
             f"and the training so far are kept in {out}: run the same forge pretrain command to continue") from None
     atomic_write_text(out / METRICS_FILE, "\n".join(rows) + ("\n" if rows else ""))
     manifest = _manifest(emb, embodiment, buffer, buffer_variant, expert, explore_from, provenance, summary,
-                         centre, half, health, time.perf_counter() - t_start, record["software"])
+                         centre, half, health, time.perf_counter() - t_start, record["software"],
+                         record.get("earlier_software", []))
     prior = trainer.to_prior(config, manifest)
     prior.save(out)
     checkpoint_path.unlink(missing_ok=True)  # the prior is complete (manifest written last)
@@ -387,7 +392,7 @@ def _phase_buffers(out: Path, embodiment: str, config: PriorConfig, buffer_varia
 def _manifest(emb: Any, embodiment: str, buffer: EpisodeBuffer, buffer_variant: str, expert: str | None,
               explore_from: str | Path | None, provenance: Mapping[str, Any] | None, summary: dict[str, Any],
               centre: np.ndarray, half: np.ndarray, health: HealthMonitor, wall_s: float,
-              made_with: dict[str, Any]) -> dict[str, Any]:
+              made_with: dict[str, Any], earlier_software: list[dict[str, Any]]) -> dict[str, Any]:
     from forge.tasks import embodiment_tasks
 
     manifest = {
@@ -407,6 +412,8 @@ def _manifest(emb: Any, embodiment: str, buffer: EpisodeBuffer, buffer_variant: 
         "total_wall_time_s": wall_s,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "software": made_with,  # this session's, read once when it began (pretrain.json holds the same)
+        # the software of earlier sessions of a resumed pretraining, where it differed (oldest first)
+        "earlier_software": list(earlier_software),
     }
     manifest["pretraining_env_steps"] = (manifest["env_steps"] + manifest["expert_transitions"]
                                          + int((provenance or {}).get("upstream_env_steps", 0)))

@@ -410,7 +410,9 @@ def run_calibration(
                "episode_fitness": list(result.evaluation.get("episode_fitness", [])),
                "skill_r2": (result.metrics.get("skill_fits") or [{}])[0].get("r2") if result.ok else None,
                "wall_time_s": result.wall_time_s, "env_steps": result.env_steps,
-               "error": None if result.ok else result.error, "settings": resolved[name], "software": made_with}
+               "error": None if result.ok else result.error, "settings": resolved[name],
+               # the worker's software (on a Ray cluster each cell's own), the driver's where none came back
+               "software": result.metrics.get("worker_software") or made_with}
         if result.ok and "keep_best" in result.metrics:  # which networks the cell returned, and why
             row["keep_best"] = {k: v for k, v in result.metrics["keep_best"].items() if k != "scores"}
         _append_line(Path(out_dir) / CELLS_FILE, row)
