@@ -270,3 +270,24 @@ def test_sf_terminations_is_checked():
 
     with pytest.raises(ConfigError, match="sf_terminations must be 0 or 1"):
         PriorConfig.from_preset("cpu", sf_terminations=2)
+
+
+def test_pretraining_uses_one_thread_unless_told_so_the_load_cannot_change_a_prior(monkeypatch):
+    """The thread count changes a prior's numbers, so by default it is fixed, not read from the load."""
+    import os
+
+    from forge.prior import PriorConfig
+    from forge.prior.pretrain import set_threads
+
+    before = torch.get_num_threads()
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(8)), raising=False)
+    try:
+        for load in (0.0, 3.2):
+            monkeypatch.setattr(os, "getloadavg", lambda load=load: (load, load, load), raising=False)
+            assert set_threads(PriorConfig()) == 1 and torch.get_num_threads() == 1  # quiet or busy: one
+            assert set_threads(PriorConfig(threads=3)) == 3 and torch.get_num_threads() == 3
+        assert set_threads(PriorConfig(threads=0)) == 5  # asked to follow the load: 8 cores, 3 busy
+        monkeypatch.setattr(os, "getloadavg", lambda: (0.0, 0.0, 0.0), raising=False)
+        assert set_threads(PriorConfig(threads=0)) == 8
+    finally:
+        torch.set_num_threads(before)

@@ -124,7 +124,10 @@ class PriorConfig:
     preset: str = "cpu"
     seed: int = 0
     device: str = "auto"  # "auto" -> cuda when available, else cpu
-    threads: int = 0  # torch CPU threads; 0 -> the cores this process may use
+    # torch CPU threads. The sums' rounding depends on it, and RL amplifies the difference, so a fixed
+    # count makes a recorded command give the same prior again; 0 -> the cores not busy at start (faster
+    # on a large idle machine, but the prior then depends on the machine's load when it began)
+    threads: int = 1
 
     # --- networks
     feature_dim: int = 50

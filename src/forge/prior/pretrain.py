@@ -52,11 +52,15 @@ RESUMABLE_CHANGES = ("device", "threads", "train_steps")
 
 
 def set_threads(config: PriorConfig) -> int:
-    """``config.threads`` if set, else the cores this process may use minus those already busy.
+    """``config.threads`` (default 1), or with 0 the cores this process may use minus those already busy.
 
-    Measured on the shared 2-core box (load average 3-4 from other jobs): 2 torch threads gave 4-20
-    gradient steps/s, 1 thread a steady 42-50, because an OpenMP thread that loses its core stalls
-    every parallel region. So busy cores (the 1-minute load average at start) are not claimed.
+    The count is fixed by default because it changes the numbers: on Walker2d, 8,000 exploration steps
+    with two threads gave 379 episodes and with one 376 (docs/prior.md), so a count read from the load
+    would make one recorded command give different priors on a busy and on a quiet machine. One thread
+    costs little here: on the 2-core box two threads trained no faster (46-49 gradient steps/s on
+    Walker2d, as one), and under load (average 3-4 from other jobs) two gave 4-20 steps/s where one
+    gave a steady 42-50, because an OpenMP thread that loses its core stalls every parallel region;
+    that is why the automatic count (0) does not claim busy cores (the 1-minute load average at start).
     """
     if config.threads:
         n = config.threads
