@@ -3,6 +3,7 @@
 Usage (what RESULTS.md records):
 
     python benchmarks/pretrain.py --presets cpu paper --steps cpu=300 paper=100 --explore-updates 1000
+    python benchmarks/pretrain.py --presets cpu --threads 1 2 --explore-updates 0   # thread counts side by side
 
 Gradient-step speed does not depend on what the buffer contains, so the training benchmark uses a
 cheetah buffer of uniform-random actions (fast to collect); exploration is timed on the cheetah with
@@ -67,21 +68,27 @@ def main() -> None:
     ap.add_argument("--steps", nargs="*", default=["cpu=300", "paper=100"], help="preset=N gradient steps to time")
     ap.add_argument("--explore-updates", type=int, default=1000, help="0 skips the exploration benchmark")
     ap.add_argument("--buffer-steps", type=int, default=5000)
+    ap.add_argument("--threads", type=int, nargs="+", default=[PriorConfig().threads],
+                    help="torch thread counts to time the training with, one after another (0: the load's rule)")
     args = ap.parse_args()
-    threads = set_threads(PriorConfig())
     steps = {k: int(v) for k, v in (s.split("=") for s in args.steps)}
+    set_threads(PriorConfig(threads=args.threads[0]))
     buf = random_buffer(args.buffer_steps)
-    result = {"machine": platform.processor() or platform.machine(), "torch": torch.__version__, "threads": threads,
+    result = {"machine": platform.processor() or platform.machine(), "torch": torch.__version__,
               "load_avg_1m_at_start": os.getloadavg()[0], "train": [], "explore": None}
-    for preset in args.presets:
-        result["train"].append(time_training(buf, preset, steps.get(preset, 100)))
+    for asked in args.threads:
+        threads = set_threads(PriorConfig(threads=asked))
+        for preset in args.presets:
+            result["train"].append(dict(time_training(buf, preset, steps.get(preset, 100)), threads=threads))
     if args.explore_updates:
-        result["explore"] = time_exploration(args.explore_updates)
+        result["explore"] = dict(time_exploration(args.explore_updates), threads=set_threads(PriorConfig(threads=args.threads[0])))
     result["load_avg_1m_at_end"] = os.getloadavg()[0]
     print(json.dumps(result, indent=2))
-    print("\n| preset | device | hidden | batch | grad steps timed | grad steps/s |\n|---|---|---|---|---|---|")
+    print("\n| preset | device | torch threads | hidden | batch | grad steps timed | grad steps/s |\n"
+          "|---|---|---|---|---|---|---|")
     for r in result["train"]:
-        print(f"| {r['preset']} | {r['device']} | {r['hidden']} | {r['batch']} | {r['grad_steps']} | {r['grad_steps_per_s']} |")
+        print(f"| {r['preset']} | {r['device']} | {r['threads']} | {r['hidden']} | {r['batch']} | {r['grad_steps']} "
+              f"| {r['grad_steps_per_s']} |")
     if result["explore"]:
         e = result["explore"]
         print(f"\nexploration ({e['preset']}): {e['env_steps']} env steps, {e['agent_updates']} TD3+RND updates, "

@@ -125,8 +125,8 @@ class PriorConfig:
     seed: int = 0
     device: str = "auto"  # "auto" -> cuda when available, else cpu
     # torch CPU threads. The sums' rounding depends on it, and RL amplifies the difference, so a fixed
-    # count makes a recorded command give the same prior again; 0 -> the cores not busy at start (faster
-    # on a large idle machine, but the prior then depends on the machine's load when it began)
+    # count makes a recorded command give the same prior again (more are faster on an idle machine and
+    # give another prior); 0 -> the cores not busy at start, so the prior depends on the load
     threads: int = 1
 
     # --- networks

@@ -56,11 +56,13 @@ def set_threads(config: PriorConfig) -> int:
 
     The count is fixed by default because it changes the numbers: on Walker2d, 8,000 exploration steps
     with two threads gave 379 episodes and with one 376 (docs/prior.md), so a count read from the load
-    would make one recorded command give different priors on a busy and on a quiet machine. One thread
-    costs little here: on the 2-core box two threads trained no faster (46-49 gradient steps/s on
-    Walker2d, as one), and under load (average 3-4 from other jobs) two gave 4-20 steps/s where one
-    gave a steady 42-50, because an OpenMP thread that loses its core stalls every parallel region;
-    that is why the automatic count (0) does not claim busy cores (the 1-minute load average at start).
+    would make one recorded command give different priors on a busy and on a quiet machine, and the
+    priors the project records were made with one. What it costs: on the idle 2-core box two threads
+    ran the `cpu` preset's gradient steps 1.3-1.6x and its exploration 1.25x faster
+    (benchmarks/RESULTS.md), so `--set threads=2` is the faster choice on a machine of one's own; under
+    load (average 3-4 from other jobs) two gave 4-20 steps/s where one gave a steady 42-50, because an
+    OpenMP thread that loses its core stalls every parallel region, which is why the automatic count
+    (0) does not claim busy cores (the 1-minute load average at start).
     """
     if config.threads:
         n = config.threads
