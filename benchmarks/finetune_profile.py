@@ -56,7 +56,7 @@ def random_online(tuner: SFFineTuner, task, rows: int = 5000) -> OnlineBuffer:
         getattr(online, name).normal_()
     online.action.clamp_(-1.0, 1.0)
     online.not_done.fill_(1.0)
-    online.size = rows
+    online.added = rows  # a ring written full once: every row is data
     return online
 
 

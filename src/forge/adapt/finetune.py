@@ -80,15 +80,16 @@ class UpdateStats:
 class OnlineBuffer:
     """Preallocated ring buffer written in place, one row per env step.
 
-    ``added`` counts every row ever written, so ``wrapped`` tells whether an old row was overwritten
-    (``size == capacity`` alone cannot: a ring filled exactly to its capacity has lost nothing)."""
+    One counter, ``added`` (every row ever written), gives the rest: the write position, the rows
+    held, and ``wrapped``, whether an old row was overwritten (``size == capacity`` alone cannot tell:
+    a ring filled exactly to its capacity has lost nothing)."""
 
     def __init__(self, capacity: int, obs_dim: int, act_dim: int, feat_dim: int, device: str):
         z = lambda *s: torch.zeros(*s, dtype=torch.float32, device=device)  # noqa: E731
         self.obs, self.next_obs = z(capacity, obs_dim), z(capacity, obs_dim)
         self.action, self.phi_next = z(capacity, act_dim), z(capacity, feat_dim)
         self.reward, self.not_done = z(capacity), z(capacity)
-        self.capacity, self.size, self.pos, self.added = capacity, 0, 0, 0
+        self.capacity, self.added = capacity, 0
 
     def add(self, obs, action, next_obs, phi_next, reward: float, terminated: bool) -> int:
         i = self.pos
@@ -98,10 +99,18 @@ class OnlineBuffer:
         self.phi_next[i].copy_(phi_next)
         self.reward[i] = reward
         self.not_done[i] = 0.0 if terminated else 1.0
-        self.pos = (i + 1) % self.capacity
-        self.size = min(self.size + 1, self.capacity)
         self.added += 1
         return i
+
+    @property
+    def pos(self) -> int:
+        """Where the next row goes."""
+        return self.added % self.capacity
+
+    @property
+    def size(self) -> int:
+        """How many rows hold data."""
+        return min(self.added, self.capacity)
 
     @property
     def wrapped(self) -> bool:
