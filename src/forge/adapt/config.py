@@ -44,6 +44,14 @@ class AdaptConfig:
     More learns more from each env step the budget pays for, at that many times the update cost;
     ``actor_delay`` counts these updates, so ``actor_delay = updates_per_step`` keeps one actor
     update per env step."""
+    n_step: int = 1
+    """FORGE learner: the child's own rows learn from n-step returns. psi's target sums the next n
+    features phi~ (and the residual's the next n rewards' residuals), discounted, and bootstraps from
+    the n-th next state; a row fewer than n steps before its episode's end, or before the newest row,
+    sums what there is. Relabeled prior rows stay one-step (they are a subsample, not episodes in
+    order). Longer returns carry a reward back n steps per update, which early fine-tuning on a body
+    that falls within 100 steps may need; they are biased by the exploration noise of the steps they
+    sum (docs/adapt.md, "n-step returns"). 1: one-step TD, as before."""
     offline_fraction: float = 0.5
     """Share of each minibatch drawn from the relabeled prior buffer (see the class docstring)."""
     relabel_size: int = 100_000
@@ -208,7 +216,7 @@ class AdaptConfig:
             require(self.torch_threads >= 1, "adapt.torch_threads", "be at least 1", self.torch_threads)
         if not 0.0 <= self.offline_fraction <= 1.0:
             raise ConfigError(f"offline_fraction must be in [0, 1], got {self.offline_fraction}")
-        for name in ("batch_size", "relabel_size", "refit_every", "actor_delay", "updates_per_step",
+        for name in ("batch_size", "relabel_size", "refit_every", "actor_delay", "updates_per_step", "n_step",
                      "sac_batch_size", "sac_chunk"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")

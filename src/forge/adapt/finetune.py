@@ -25,6 +25,7 @@ import torch
 from forge.adapt.checkpoint import Checkpoint
 from forge.adapt.config import AdaptConfig
 from forge.adapt.keep_best import KeepBest, ProbingKeepBest
+from forge.adapt.nstep import n_step_rows
 from forge.adapt.probes import PoseProbe, SnapshotActor
 from forge.adapt.relabel import relabel_prior
 from forge.adapt.reward_env import CandidateReward
@@ -88,10 +89,12 @@ class OnlineBuffer:
         z = lambda *s: torch.zeros(*s, dtype=torch.float32, device=device)  # noqa: E731
         self.obs, self.next_obs = z(capacity, obs_dim), z(capacity, obs_dim)
         self.action, self.phi_next = z(capacity, act_dim), z(capacity, feat_dim)
-        self.reward, self.not_done = z(capacity), z(capacity)
+        self.reward, self.not_done, self.ends = z(capacity), z(capacity), z(capacity)
         self.capacity, self.added = capacity, 0
 
-    def add(self, obs, action, next_obs, phi_next, reward: float, terminated: bool) -> int:
+    def add(self, obs, action, next_obs, phi_next, reward: float, terminated: bool, truncated: bool = False) -> int:
+        """Write one row; ``ends`` records that the episode ended here (terminated or cut), which n-step
+        returns stop at (``not_done`` is 0 only where it terminated: a cut episode still bootstraps)."""
         i = self.pos
         self.obs[i].copy_(obs)
         self.action[i].copy_(action)
@@ -99,6 +102,7 @@ class OnlineBuffer:
         self.phi_next[i].copy_(phi_next)
         self.reward[i] = reward
         self.not_done[i] = 0.0 if terminated else 1.0
+        self.ends[i] = 1.0 if terminated or truncated else 0.0
         self.added += 1
         return i
 
@@ -201,26 +205,36 @@ class SFFineTuner:
 
     # ------------------------------------------------------------------ learning
 
-    def _batch(self, online: OnlineBuffer):
+    def _batch(self, online: OnlineBuffer) -> list[torch.Tensor]:
+        """A minibatch of online and relabeled rows: obs, action, the state to bootstrap from, the
+        (summed) features and reward, and the bootstrap's discount (gamma^m, 0 after a termination)."""
+        gamma, n = self.cfg.gamma, self.cfg.n_step
         idx_on = torch.randint(0, online.size, (self.n_on,), device=self.device)
-        columns = [(online.obs, online.action, online.next_obs, online.phi_next, online.reward, online.not_done)]
-        rows = [idx_on]
-        if self.n_off:
-            off = self.offline
-            columns.append((off.obs, off.action, off.next_obs, off.phi_next, off.reward, off.not_done))
-            rows.append(torch.randint(0, len(off), (self.n_off,), device=self.device))
-        if len(columns) == 1:
-            return [col.index_select(0, idx_on) for col in columns[0]]
-        return [torch.cat([cols[k].index_select(0, idx) for cols, idx in zip(columns, rows)]) for k in range(6)]
+        if n == 1:
+            on = [col.index_select(0, idx_on) for col in
+                  (online.obs, online.action, online.next_obs, online.phi_next, online.reward, online.not_done)]
+            on[5] = gamma * on[5]
+        else:
+            summed = n_step_rows(online, idx_on, n, gamma)
+            on = [online.obs.index_select(0, idx_on), online.action.index_select(0, idx_on), summed.next_obs,
+                  summed.phi_next, summed.reward, summed.discount]
+        if not self.n_off:
+            return on
+        off, idx_off = self.offline, torch.randint(0, len(self.offline), (self.n_off,), device=self.device)
+        rows_off = [col.index_select(0, idx_off) for col in
+                    (off.obs, off.action, off.next_obs, off.phi_next, off.reward, off.not_done)]
+        rows_off[5] = gamma * rows_off[5]
+        return [torch.cat([a, b]) for a, b in zip(on, rows_off)]
 
     def update(self, online: OnlineBuffer, stats: UpdateStats) -> None:
         cfg = self.cfg
-        obs, action, next_obs, phi_next, reward, not_done = self._batch(online)
+        obs, action, next_obs, phi_next, reward, discount = self._batch(online)
         z, z_hat = self.fit.z, self.fit.z_hat  # one skill for the whole batch: folded into the first layers
         with torch.no_grad():
             next_action = smoothed_target_action(self.actor_target, next_obs, z_hat, cfg.noise_std, cfg.noise_clip)
-            # psi's targets and, against the true reward r, the residual's and the value's the actor follows
-            targets = sf_td_targets(self.sf_target(next_obs, next_action, z_hat), phi_next, not_done, cfg.gamma, z,
+            # psi's targets and, against the true reward r, the residual's and the value's the actor follows;
+            # each row brings its own discount (gamma^m after m summed steps), so the gamma passed is 1
+            targets = sf_td_targets(self.sf_target(next_obs, next_action, z_hat), phi_next, discount, 1.0, z,
                                     reward=reward, residual=cfg.residual_critic)
         pred = self.sf.heads(obs, action, z_hat)
         psi_loss = (pred.psi - targets.psi).pow(2).sum(-1).mean()
@@ -349,7 +363,7 @@ class SFFineTuner:
             next_obs = torch.as_tensor(next_np, dtype=torch.float32, device=device)
             with torch.no_grad():
                 phi_next = self.prior.features(next_obs[None])[0]
-            online.add(obs, a, next_obs, phi_next, r, terminated)
+            online.add(obs, a, next_obs, phi_next, r, terminated, truncated)
             ep_return += r
             ep_len += 1
             if probe.active and probe.due_check(ep_len):
