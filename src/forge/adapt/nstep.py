@@ -14,7 +14,8 @@ import torch
 
 
 class EpisodeRows(Protocol):
-    """What :func:`n_step_rows` reads: a ring buffer of rows in the order they were written."""
+    """What :func:`n_step_rows` reads: a ring buffer of rows in the order they were written
+    (``forge.adapt.finetune.OnlineBuffer``, which imports this module, so it is named by its shape)."""
 
     capacity: int
     next_obs: torch.Tensor
