@@ -211,20 +211,15 @@ class SFFineTuner:
         gamma, n = self.cfg.gamma, self.cfg.n_step
         idx_on = torch.randint(0, online.size, (self.n_on,), device=self.device)
         if n == 1:
-            on = [col.index_select(0, idx_on) for col in
-                  (online.obs, online.action, online.next_obs, online.phi_next, online.reward, online.not_done)]
-            on[5] = gamma * on[5]
+            on = one_step_rows(online, idx_on, gamma)
         else:
             summed = n_step_rows(online, idx_on, n, gamma)
             on = [online.obs.index_select(0, idx_on), online.action.index_select(0, idx_on), summed.next_obs,
                   summed.phi_next, summed.reward, summed.discount]
         if not self.n_off:
             return on
-        off, idx_off = self.offline, torch.randint(0, len(self.offline), (self.n_off,), device=self.device)
-        rows_off = [col.index_select(0, idx_off) for col in
-                    (off.obs, off.action, off.next_obs, off.phi_next, off.reward, off.not_done)]
-        rows_off[5] = gamma * rows_off[5]
-        return [torch.cat([a, b]) for a, b in zip(on, rows_off)]
+        idx_off = torch.randint(0, len(self.offline), (self.n_off,), device=self.device)
+        return [torch.cat([a, b]) for a, b in zip(on, one_step_rows(self.offline, idx_off, gamma))]
 
     def update(self, online: OnlineBuffer, stats: UpdateStats) -> None:
         cfg = self.cfg
@@ -429,6 +424,15 @@ class SFFineTuner:
             set_by = "probe_on_falls" if self.keeper_from_preset else "settings"
             metrics["keep_best"] = dict(keeper.summary(kept), set_by=set_by)
         return FineTuneResult(actor=self.actor, sf=self.sf, fit=self.fit, metrics=metrics)
+
+
+def one_step_rows(rows: Any, idx: torch.Tensor, gamma: float) -> list[torch.Tensor]:
+    """Rows ``idx`` of an online or relabeled buffer as :meth:`SFFineTuner._batch` returns them, with
+    ``not_done`` turned into the one-step bootstrap's discount (gamma, 0 after a termination)."""
+    out = [col.index_select(0, idx) for col in (rows.obs, rows.action, rows.next_obs, rows.phi_next, rows.reward,
+                                                 rows.not_done)]
+    out[5] = gamma * out[5]
+    return out
 
 
 def starting_point(config: AdaptConfig, skill_r2: float) -> str:
