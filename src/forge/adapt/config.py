@@ -37,6 +37,12 @@ class AdaptConfig:
     """Std of the Gaussian exploration noise on actions in [-1, 1], and of TD3's target smoothing."""
     noise_clip: float = 0.3
     """Clip of the target-smoothing noise."""
+    noise_beta: float = 0.0
+    """FORGE learner: the colour of its exploration noise, power falling as 1/f^beta over frequency f
+    (0 white, independent at every step, as before; 1 pink; 2 red). One sequence per training episode,
+    drawn from a generator of the run's seed, at the spread ``noise_std``: successive perturbations are
+    correlated, so the noise moves the body somewhere instead of shaking it (docs/adapt.md, "Coloured
+    exploration noise"). The target smoothing stays white."""
     actor_delay: int = 2
     """Critic updates per actor update (TD3's delay; 1 updates the actor at every step)."""
     updates_per_step: int = 1
@@ -206,6 +212,8 @@ class AdaptConfig:
                               "episodes with the deterministic policy; set one of them")
         require(self.actor_warmup >= 0, "adapt.actor_warmup", "be 0 or more", self.actor_warmup)
         require(self.actor_anchor >= 0, "adapt.actor_anchor", "be 0 or more", self.actor_anchor)
+        require(0.0 <= self.noise_beta <= 2.0, "adapt.noise_beta", "lie in [0, 2] (0 white noise, 1 pink, 2 red)",
+                self.noise_beta)
         for name in ("noise_std", "noise_clip", "ridge", "sac_learning_starts"):
             require(getattr(self, name) >= 0, f"adapt.{name}", "be 0 or more", getattr(self, name))
         for name in ("online_capacity", "sac_hidden"):

@@ -31,6 +31,7 @@ from forge.adapt.relabel import relabel_prior
 from forge.adapt.reward_env import CandidateReward
 from forge.adapt.sf_checkpoint import SF_KIND, ActionScale, load_sf_weights, network_shapes
 from forge.adapt.skill import SkillFit, fit_skill, refit_skill, task_state_fit
+from forge.prior.action_noise import EpisodeNoise, episode_length
 from forge.prior.networks import (
     actor_only_step, make_adam, polyak_params, sf_td_targets, smoothed_target_action,
 )
@@ -174,13 +175,19 @@ class SFFineTuner:
         self.updates = 0
         self._loss_scale = torch.ones(2, device=device)
         self.keeper: KeepBest | ProbingKeepBest | None = None  # made by train() when ``keep_best_window`` is set
+        # coloured exploration noise (adapt.noise_beta): its own generator, a sequence per training episode
+        self._noise_rng = np.random.default_rng(seed) if config.noise_beta > 0 else None
+        self._episode_noise: EpisodeNoise | None = None
 
     # ------------------------------------------------------------------ acting
 
     def act(self, obs: torch.Tensor, noise: bool) -> torch.Tensor:
         with torch.no_grad():
             a = self.actor(obs[None], self.fit.z_hat[None])[0]
-            if noise:
+            if noise and self._episode_noise is not None:
+                coloured = torch.as_tensor(self._episode_noise.sample(), dtype=a.dtype, device=a.device)
+                a = (a + self.cfg.noise_std * coloured).clamp_(-1.0, 1.0)
+            elif noise:
                 a = (a + self.cfg.noise_std * torch.randn_like(a)).clamp_(-1.0, 1.0)
         return a
 
@@ -341,6 +348,8 @@ class SFFineTuner:
             keeper.episode_started(0)
         start = window_start = time.perf_counter()
         for step in range(1, budget + 1):
+            if ep_len == 0 and self._noise_rng is not None:
+                self._episode_noise = EpisodeNoise(cfg.noise_beta, task.act_dim, self._noise_rng, episode_length(env))
             if prober is not None and keeper.acting:
                 a = prober.act(obs, keeper.probing)
             else:

@@ -80,6 +80,7 @@ class ExploreConfig:
     updates_per_step: int = 1  # explorer gradient steps at each of those env steps, each on its own batch (RND: one)
     gamma: float = 0.99
     noise_std: float = 0.2
+    noise_beta: float = 0.0  # the action noise's colour: power ~ 1/f^beta (0 white, 1 pink, 2 red); see action_noise
     episode_steps: int = 0  # cut exploration episodes after this many steps (0 -> the env's own length)
     truncate_stuck: int = 1  # 1: cut an episode where the embodiment says it is stuck (an upside-down cheetah); 0: never
     restart_prob: float = 0.0  # chance an episode (after seed_steps) starts from a stored state instead of a reset
@@ -107,6 +108,8 @@ class ExploreConfig:
             raise ConfigError("explore.restart_pool must be >= 1, explore.restart_margin and explore.novelty_cut_steps >= 0")
         if self.restart_pick not in RESTART_PICKS:
             raise ConfigError(f"explore.restart_pick must be one of {', '.join(RESTART_PICKS)}, got {self.restart_pick!r}")
+        if not 0.0 <= self.noise_beta <= 2.0:
+            raise ConfigError(f"explore.noise_beta must lie in [0, 2] (0 white noise, 1 pink, 2 red), got {self.noise_beta}")
         if self.alive_bonus < 0:
             raise ConfigError(f"explore.alive_bonus must be >= 0, got {self.alive_bonus}")
         if not 0.0 < self.novelty_cut_frac < 1.0:
@@ -284,7 +287,8 @@ BEFORE_KEYS_EXISTED: dict[str, Any] = {"explore.episode_steps": 0, "explore.trun
                                         "explore.restart_pool": 256, "explore.novelty_cut_steps": 0,
                                         "explore.novelty_cut_frac": 0.25, "explore.alive_bonus": 0.0,
                                         "explore.task_termination": 0, "explore.restart_margin": 10,
-                                        "explore.restart_pick": "novel", "explore.updates_per_step": 1}
+                                        "explore.restart_pick": "novel", "explore.updates_per_step": 1,
+                                        "explore.noise_beta": 0.0}
 """How a prior was made before these settings were recorded (its directory lacks them)."""
 
 

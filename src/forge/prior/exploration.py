@@ -19,6 +19,7 @@ import torch
 
 from forge.errors import ForgeError
 from forge.io import atomic_save_npy, atomic_torch_save
+from forge.prior.action_noise import EpisodeNoise, episode_length
 from forge.prior.buffer import EpisodeBuffer
 from forge.prior.config import PriorConfig, changed_settings, exploration_settings, stored_settings
 from forge.prior.explore_envs import ExploreEnvs, env_kind
@@ -168,17 +169,17 @@ class _Exploration:
         if config.explore.restart_prob > 0 and step >= config.explore.seed_steps and rng.random() < config.explore.restart_prob:
             obs, start_age = self._restart(env, obs, step, kind)
         cut_steps, novelty = config.explore.novelty_cut_steps, []
+        noise = EpisodeNoise(config.explore.noise_beta, emb.act_dim, rng, cap or episode_length(env))
         rows: list[dict[str, np.ndarray]] = []
         o_list, a_list, n_list, term, trunc = [], [], [], [], []
         done, t = False, 0
         while not done and step < total:
             if step < config.explore.seed_steps:
-                unit = rng.uniform(-1.0, 1.0, emb.act_dim).astype(np.float32)
+                unit = noise.random_action()
             else:
                 with torch.no_grad():
                     o = torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0)
-                    unit = agent.actor(o)[0].cpu().numpy()
-                unit = np.clip(unit + rng.normal(0.0, config.explore.noise_std, emb.act_dim), -1.0, 1.0).astype(np.float32)
+                    unit = noise.perturb(agent.actor(o)[0].cpu().numpy(), config.explore.noise_std)
             action = (centre + half * unit).astype(np.float32)
             nxt, reward, terminated, truncated, info = env.step(action)
             info = dict(info, env_reward=float(reward))
