@@ -1,4 +1,4 @@
-"""The exploration agent's action noise, white or coloured (``explore.noise_beta``).
+"""Action noise for exploring, white or coloured (``explore.noise_beta``, ``adapt.noise_beta``).
 
 White noise (independent draws at every step, ``noise_beta=0``) jitters a body at the control rate: on
 a body that must balance, the random-action phase and the explorer's Gaussian noise mostly shake it
@@ -30,10 +30,11 @@ def episode_length(env: Any) -> int:
 
 
 class EpisodeNoise:
-    """Unit-variance noise for one exploration episode, white (``beta=0``) or coloured (``beta>0``).
+    """Noise for one episode of exploration or fine-tuning, white (``beta=0``) or coloured (``beta>0``).
 
-    Under ``beta=0`` every draw is the generator call the explorer always made (``rng.uniform`` for a
-    random action, ``rng.normal`` for the policy's noise), so white-noise explorations are unchanged.
+    Coloured draws have unit variance before scaling. Under ``beta=0`` every draw is the generator call
+    the explorer always made (``rng.uniform`` for a random action, ``rng.normal`` for the policy's noise),
+    so white-noise explorations are unchanged (the FORGE learner keeps torch's draws and makes none here).
     """
 
     def __init__(self, beta: float, act_dim: int, rng: np.random.Generator, length: int) -> None:
