@@ -77,7 +77,7 @@ def test_the_noise_colour_is_checked_and_older_priors_were_made_with_white_noise
     assert PriorConfig.from_dict({"seed": 3}).explore.noise_beta == 0.0
 
 
-def test_the_learner_draws_one_coloured_sequence_per_training_episode(tiny_prior):
+def test_the_learner_draws_one_coloured_sequence_per_training_episode(tiny_prior, monkeypatch):
     import dataclasses
 
     from helpers import forward_velocity_tuner
@@ -91,11 +91,9 @@ def test_the_learner_draws_one_coloured_sequence_per_training_episode(tiny_prior
     tuner = forward_velocity_tuner(tiny_prior, task, relabel_size=200, noise_beta=1.0, batch_size=32)
     drawn: list[np.ndarray] = []
     sample = EpisodeNoise.sample
-    EpisodeNoise.sample = lambda self: drawn.append(sample(self)) or drawn[-1]
-    try:
-        tuner.train(250)
-    finally:
-        EpisodeNoise.sample = sample
+    monkeypatch.setattr(EpisodeNoise, "sample", lambda self: drawn.append(sample(self)) or drawn[-1])
+    tuner.train(250)
+    monkeypatch.undo()
     assert len(drawn) == 250 and tuner._episode_noise.length == 100  # every action, episodes of 100 steps
     steps = np.stack(drawn)
     # within an episode successive draws follow each other; the three episodes have their own sequences
