@@ -79,7 +79,7 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         from forge.adapt.body_settings import read_body_settings, settings_line
-        from forge.prior.coverage import exploration_line, health_line, prior_coverage, software_line
+        from forge.prior.coverage import exploration_line, features_line, health_line, prior_coverage, software_line
 
         report = guard(lambda: prior_coverage(prior))
         body = guard(lambda: read_body_settings(prior))
@@ -99,5 +99,7 @@ def register(app: typer.Typer) -> None:
         out.print(table)
         out.print(exploration_line(report.get("exploration")), highlight=False)
         out.print(health_line(report.get("health")), highlight=False)
+        out.print(features_line(report.get("phi_input_columns"), report.get("obs_dim"), report.get("observation_layout") or {}),
+                  highlight=False)
         out.print(settings_line(body), highlight=False)
         out.print(software_line(report.get("software"), report.get("earlier_software")), highlight=False)

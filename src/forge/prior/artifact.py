@@ -141,6 +141,7 @@ class SkillPrior:
             act_dim=self.actor.act_dim,
             feature_dim=self.feature_dim,
             phi_hidden=self.phi.hidden,
+            phi_input_columns=self.phi.columns,
             actor_hidden=self.actor.hidden,
             sf_hidden=self.sf.hidden,
             n_critics=self.sf.n_critics,
@@ -163,7 +164,7 @@ class SkillPrior:
             raise ForgeError(f"prior {directory} has format {m.get('format')}, this FORGE reads format {FORMAT}; re-run forge pretrain")
         config = PriorConfig.from_dict(read_json(directory / CONFIG))
         t = load_tensors(directory / NETWORKS, device)
-        phi = FeatureNet(m["obs_dim"], m["feature_dim"], m["phi_hidden"]).to(device)
+        phi = FeatureNet(m["obs_dim"], m["feature_dim"], m["phi_hidden"], columns=m.get("phi_input_columns")).to(device)
         actor = Actor(m["obs_dim"], m["act_dim"], m["feature_dim"], m["actor_hidden"]).to(device)
         sf = SuccessorFeatures(m["obs_dim"], m["act_dim"], m["feature_dim"], m["sf_hidden"], m["n_critics"]).to(device)
         for prefix, module in (("phi", phi), ("actor", actor), ("sf", sf)):

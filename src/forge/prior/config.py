@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from forge.errors import ConfigError
 from forge.fields import check_field_types, parse_assignment
@@ -34,9 +34,11 @@ class HILPConfig:
     mean_momentum: float = 0.005  # EMA rate of the feature mean mu (frozen at the end)
     bound_targets: int = 1  # 1: clip bootstrapped values at -1/(1-gamma), the least a value can be; 0: do not
     loss: str = "huber"  # huber (errors beyond one step of distance pull linearly) or mse (plain expectile regression)
+    inputs: str = ""  # the observation columns phi reads, as "0:45" or "0:22,30,40:45" (ends exclusive); "" every one
 
     def __post_init__(self) -> None:
         check_field_types(self, "phi.")
+        input_columns(self.inputs)  # raises on a malformed spec
         for name in ("p_future_goal", "expectile"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"phi.{name} must lie in [0, 1], got {getattr(self, name)}")
@@ -46,6 +48,51 @@ class HILPConfig:
             raise ConfigError(f"phi.loss must be mse or huber, got {self.loss!r}")
         if self.bound_targets not in (0, 1):
             raise ConfigError(f"phi.bound_targets must be 0 or 1, got {self.bound_targets}")
+
+
+def input_columns(spec: str, obs_dim: int | None = None,
+                  layout: Mapping[str, Sequence[int]] | None = None) -> list[int] | None:
+    """The columns a ``phi.inputs`` spec names, in order (None for "": every column).
+
+    A spec is a comma-separated list of column indices, ``start:end`` ranges (end exclusive, as in
+    Python) and names of the body's observation layout (``forge coverage`` and a prior's manifest list
+    them): ``0:45`` and ``torso_z,torso_quat_wxyz,torso_linear_velocity,torso_angular_velocity,
+    joint_angles,joint_velocities`` are the same humanoid columns. Names are checked against
+    ``layout`` and columns against ``obs_dim`` where they are given; without them only the form is.
+    """
+    if not spec.strip():
+        return None
+    columns: list[int] = []
+    for raw in spec.split(","):
+        part = raw.strip()
+        bounds = part.split(":")
+        if part.isidentifier():
+            if layout is None and obs_dim is None:
+                continue  # the form is right; the name is looked up once the body is known
+            if layout is None or part not in layout:
+                names = ", ".join(layout) if layout else "none known here"
+                raise ConfigError(f"phi.inputs names {part!r}, which is not in this body's observation layout "
+                                  f"(its names: {names}); or give columns as start:end")
+            columns.extend(range(*layout[part]))
+            continue
+        try:
+            if len(bounds) == 1:
+                columns.append(int(bounds[0]))
+            elif len(bounds) == 2:
+                start, end = int(bounds[0]), int(bounds[1])
+                if end <= start:
+                    raise ValueError
+                columns.extend(range(start, end))
+            else:
+                raise ValueError
+        except ValueError:
+            raise ConfigError(f"phi.inputs: {part!r} is neither a column index, a start:end range with end > start "
+                              f"nor a name of the observation layout (the spec was {spec!r})") from None
+    if columns and (min(columns) < 0 or len(set(columns)) != len(columns)):
+        raise ConfigError(f"phi.inputs names a negative or repeated column: {spec!r}")
+    if columns and obs_dim is not None and max(columns) >= obs_dim:
+        raise ConfigError(f"phi.inputs names column {max(columns)}, and the observation has {obs_dim} (0 to {obs_dim - 1})")
+    return columns
 
 
 @dataclass(frozen=True)
@@ -288,7 +335,7 @@ BEFORE_KEYS_EXISTED: dict[str, Any] = {"explore.episode_steps": 0, "explore.trun
                                         "explore.novelty_cut_frac": 0.25, "explore.alive_bonus": 0.0,
                                         "explore.task_termination": 0, "explore.restart_margin": 10,
                                         "explore.restart_pick": "novel", "explore.updates_per_step": 1,
-                                        "explore.noise_beta": 0.0}
+                                        "explore.noise_beta": 0.0, "phi.inputs": ""}
 """How a prior was made before these settings were recorded (its directory lacks them)."""
 
 

@@ -86,6 +86,8 @@ def prior_coverage(prior_dir: str | Path) -> dict[str, Any]:
     out["buffer_variant"] = m.get("buffer_variant")
     out["health"] = m.get("health")  # None: made before pretraining checked its own health
     out["exploration"] = buf.meta.get("explore")  # the exploration's summary; None for a buffer without one
+    out["phi_input_columns"] = m.get("phi_input_columns")  # None: φ reads every column (or made before the setting)
+    out["obs_dim"], out["observation_layout"] = m.get("obs_dim"), m.get("observation_layout") or {}
     out["software"] = m.get("software")  # None: made before priors recorded it
     out["earlier_software"] = m.get("earlier_software", [])  # a resumed pretraining's earlier softwares
     return out
@@ -117,6 +119,19 @@ def exploration_line(summary: dict[str, Any] | None) -> str:
     if "novelty_cuts" in summary:
         facts.append(f"{summary['novelty_cuts']:,} episodes cut by novelty")
     return "exploration: " + "; ".join(facts)
+
+
+def features_line(columns: list[int] | None, obs_dim: int | None, layout: dict[str, list[int]]) -> str:
+    """One line on what φ reads (``forge coverage`` prints it under the table): the whole observation,
+    or so many of its columns, with the names of the layout's slices they cover whole."""
+    if columns is None:
+        return f"features: phi reads the whole observation ({obs_dim} columns)" if obs_dim else "features: phi reads the whole observation"
+    chosen = set(columns)
+    slices = sorted(layout.items(), key=lambda item: tuple(item[1]))  # in column order (a manifest's keys are sorted)
+    whole = [name for name, (a, b) in slices if b > a and chosen.issuperset(range(a, b))]
+    covered = len({c for name in whole for c in range(*layout[name])})  # slices of a layout may overlap
+    named = ", ".join(whole) + (f" and {len(columns) - covered} more" if whole and covered < len(columns) else "")
+    return f"features: phi reads {len(columns)} of {obs_dim} observation columns" + (f" ({named})" if whole else "")
 
 
 def health_line(health: dict[str, Any] | None) -> str:

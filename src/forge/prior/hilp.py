@@ -34,7 +34,8 @@ class HILP(torch.nn.Module):
     """The φ pair, its targets, the optimiser and the running feature mean μ."""
 
     def __init__(self, obs_dim: int, feature_dim: int, hidden: int, lr: float, tau: float, gamma: float,
-                 expectile: float, mean_momentum: float, bound_targets: bool = True, loss: str = "mse"):
+                 expectile: float, mean_momentum: float, bound_targets: bool = True, loss: str = "mse",
+                 columns: list[int] | None = None):
         super().__init__()
         self.value_floor = -1.0 / (1.0 - gamma)
         """The least value a state-goal pair can have: -1 per step, for ever."""
@@ -42,7 +43,7 @@ class HILP(torch.nn.Module):
         self.loss = loss
         """``mse`` (expectile regression) or ``huber`` (expectile-weighted Huber: a TD error beyond one
         step of distance pulls linearly, so a few large errors cannot dominate the features)."""
-        self.phi = FeatureNet(obs_dim, feature_dim, hidden, n_nets=2)
+        self.phi = FeatureNet(obs_dim, feature_dim, hidden, n_nets=2, columns=columns)
         self.phi_target = copy.deepcopy(self.phi).requires_grad_(False)
         self.opt = make_adam(self.phi.parameters(), lr)
         self.tau, self.gamma, self.expectile, self.momentum = tau, gamma, expectile, mean_momentum

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -115,25 +115,40 @@ class _Normalised(nn.Module):
 class FeatureNet(_Normalised):
     """HILP feature map φ: S -> R^d; with ``n_nets`` > 1 it holds that many independent φ's.
 
-    ``forward`` returns (B, d) for one net and (n_nets, B, d) otherwise.
+    ``forward`` returns (B, d) for one net and (n_nets, B, d) otherwise. With ``columns`` φ reads only
+    those observation columns (after standardising the whole observation): temporal distance is then
+    measured in, say, a body's joint positions and velocities alone, not in the derived quantities
+    (inertias, contact forces) that many MuJoCo observations append. It takes the whole observation
+    either way, so every caller stays the same.
     """
 
-    def __init__(self, obs_dim: int, feature_dim: int = 50, hidden: int = 256, n_nets: int = 1):
+    def __init__(self, obs_dim: int, feature_dim: int = 50, hidden: int = 256, n_nets: int = 1,
+                 columns: Sequence[int] | None = None):
         super().__init__(obs_dim)
         self.obs_dim, self.feature_dim, self.hidden, self.n_nets = obs_dim, feature_dim, hidden, n_nets
-        self.net = EnsembleMLP(n_nets, obs_dim, hidden, feature_dim)
+        self.columns = None if columns is None else [int(c) for c in columns]
+        if self.columns is not None:
+            if not self.columns or min(self.columns) < 0 or max(self.columns) >= obs_dim:
+                raise ValueError(f"phi's input columns must be indices in [0, {obs_dim}), got {self.columns}")
+            self.register_buffer("input_columns", torch.tensor(self.columns, dtype=torch.long), persistent=False)
+        self.net = EnsembleMLP(n_nets, obs_dim if self.columns is None else len(self.columns), hidden, feature_dim)
+
+    def inputs(self, obs: torch.Tensor) -> torch.Tensor:
+        """The standardised observation, narrowed to ``columns`` where they are set."""
+        x = self.norm(obs)
+        return x if self.columns is None else x.index_select(-1, self.input_columns)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        out = self.net(self.norm(obs))
+        out = self.net(self.inputs(obs))
         return out[0] if self.n_nets == 1 else out
 
     def forward_member(self, obs: torch.Tensor, k: int = 0) -> torch.Tensor:
         """φ_k(obs) alone, (B, d)."""
-        return self.net(self.norm(obs), member=k)[0]
+        return self.net(self.inputs(obs), member=k)[0]
 
     def member(self, k: int) -> "FeatureNet":
         """A one-net copy of member ``k`` (what the prior keeps as φ)."""
-        one = FeatureNet(self.obs_dim, self.feature_dim, self.hidden, 1).to(self.obs_loc.device)
+        one = FeatureNet(self.obs_dim, self.feature_dim, self.hidden, 1, self.columns).to(self.obs_loc.device)
         src = self.state_dict()
         one.load_state_dict({key: (v[k : k + 1] if key.startswith("net.") else v) for key, v in src.items()})
         return one

@@ -18,7 +18,7 @@ import os
 import shutil
 import time
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -27,7 +27,8 @@ from forge.errors import ForgeError, Interrupted
 from forge.io import atomic_torch_save, atomic_write_json, atomic_write_text, read_json
 from forge.prior.artifact import MANIFEST, SkillPrior
 from forge.prior.buffer import EpisodeBuffer, TorchTransitions
-from forge.prior.config import BUFFER_VARIANTS, PriorConfig, changed_settings, exploration_settings, stored_settings
+from forge.prior.config import (BUFFER_VARIANTS, PriorConfig, changed_settings, exploration_settings, input_columns,
+                                 stored_settings)
 from forge.prior.exploration import explore
 from forge.prior.health import HealthMonitor
 from forge.prior.hilp import HILP
@@ -78,7 +79,8 @@ class PriorTrainer:
     """Joint HILP + SF training on a fixed buffer (no env interaction)."""
 
     def __init__(self, buffer: EpisodeBuffer, config: PriorConfig, action_centre: np.ndarray, action_half: np.ndarray,
-                 device: str = "cpu"):
+                 device: str = "cpu", observation_layout: Mapping[str, Sequence[int]] | None = None):
+        """``observation_layout`` (the body's named observation slices) resolves names in ``phi.inputs``."""
         if len(buffer) < 2:
             raise ForgeError("the buffer has fewer than 2 transitions; explore longer or add expert episodes")
         self.cfg, self.device = config, device
@@ -95,7 +97,8 @@ class PriorTrainer:
             torch.manual_seed(c.seed)
             phi = c.phi
             self.hilp = HILP(buffer.obs_dim, d, phi.hidden_dim, phi.lr, phi.tau, c.gamma, phi.expectile,
-                             phi.mean_momentum, bound_targets=bool(phi.bound_targets), loss=phi.loss).to(device)
+                             phi.mean_momentum, bound_targets=bool(phi.bound_targets), loss=phi.loss,
+                             columns=input_columns(phi.inputs, buffer.obs_dim, observation_layout)).to(device)
             self.agent = SFAgent(buffer.obs_dim, buffer.act_dim, d, c.hidden_dim, c.lr, c.sf_tau, c.gamma, c.noise_std,
                                  c.noise_clip, c.actor_update_every, c.bc_alpha).to(device)
         self.hilp.set_normaliser(loc, scale)
@@ -300,6 +303,7 @@ def pretrain(
     if checkpoint_every < 0:
         raise ForgeError(f"checkpoint_every must be >= 0 (0: save the training only when stopped), got {checkpoint_every}")
     emb = get_embodiment(embodiment)
+    input_columns(config.phi.inputs, emb.obs_dim, emb.observation_layout)  # a wrong column fails before exploring
     out = Path(out_dir)
     if (out / MANIFEST).is_file():
         old = read_json(out / RUN_FILE) if (out / RUN_FILE).is_file() else {}
@@ -323,7 +327,7 @@ def pretrain(
     summary: dict[str, Any] = {"device": device, "threads": threads}
     buffer = _phase_buffers(out, embodiment, config, buffer_variant, expert, n_expert, explore_from, progress,
                             checkpoint_every, device, summary)
-    trainer = PriorTrainer(buffer, config, centre, half, device)
+    trainer = PriorTrainer(buffer, config, centre, half, device, emb.observation_layout)
     checkpoint_path = out / TRAIN_CHECKPOINT
     rows = _resume_training(trainer, checkpoint_path, config)
     health = HealthMonitor(trainer.hilp.value_floor)
