@@ -34,7 +34,7 @@ class HILPConfig:
     mean_momentum: float = 0.005  # EMA rate of the feature mean mu (frozen at the end)
     bound_targets: int = 1  # 1: clip bootstrapped values at -1/(1-gamma), the least a value can be; 0: do not
     loss: str = "huber"  # huber (errors beyond one step of distance pull linearly) or mse (plain expectile regression)
-    inputs: str = ""  # the observation columns phi reads, as "0:45" or "0:22,30,40:45" (ends exclusive); "" every one
+    inputs: str = ""  # the observation columns phi reads: "0:45", "0:22,30" (ends exclusive) or layout names; "" all
 
     def __post_init__(self) -> None:
         check_field_types(self, "phi.")
