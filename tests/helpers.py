@@ -83,6 +83,12 @@ def make_run(tmp_path: Path, designer=None) -> RunOutcome:
     return run_evolution(cfg, tmp_path / "run", designer=designer or SyntheticDesigner(), executor=InProcessExecutor())
 
 
+TINY_PRIOR = {"explore.steps": 600, "explore.seed_steps": 300, "explore.episode_steps": 100, "train_steps": 120,
+              "hidden_dim": 32, "phi.hidden_dim": 32, "feature_dim": 8, "explore.hidden_dim": 32, "rnd.hidden": 32,
+              "rnd.out": 16, "batch_size": 32, "explore.batch_size": 32, "cov_samples": 200, "cov_refresh": 25,
+              "explore.truncate_stuck": 0, "threads": 1, "device": "cpu"}
+"""Prior settings (over the ``cpu`` preset) small enough for a cheetah pretraining of a few seconds."""
+
 TINY_EXPERIMENT = ("designer=synthetic", "trainer=forge.testing.synthetic:train", "generations=2", "population=3",
                    "islands=2", "capacity=3", "budget=50")
 """Settings of a forge experiment small enough for a test: the synthetic designer and trainer, two

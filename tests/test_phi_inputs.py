@@ -11,6 +11,7 @@ import torch
 from forge.errors import ConfigError
 from forge.prior import FeatureNet, PriorConfig, PriorTrainer, SkillPrior
 from forge.prior.config import input_columns
+from helpers import TINY_PRIOR
 
 
 def test_a_spec_names_columns_in_order_and_a_bad_one_says_what_is_wrong():
@@ -68,11 +69,8 @@ def test_features_depend_on_the_named_columns_alone():
 def test_a_prior_trained_on_columns_saves_and_loads_them(tmp_path):
     from forge.prior.exploration import explore
 
-    tiny = {"explore.steps": 400, "explore.seed_steps": 200, "explore.episode_steps": 100, "train_steps": 30,
-            "hidden_dim": 32, "phi.hidden_dim": 32, "feature_dim": 8, "explore.hidden_dim": 32, "rnd.hidden": 32,
-            "rnd.out": 16, "batch_size": 32, "explore.batch_size": 32, "cov_samples": 200, "cov_refresh": 25,
-            "threads": 1, "device": "cpu", "phi.inputs": "0:8"}
-    config = PriorConfig.from_preset("cpu", **tiny)
+    config = PriorConfig.from_preset("cpu", **{**TINY_PRIOR, "explore.steps": 400, "explore.seed_steps": 200,
+                                               "train_steps": 30, "phi.inputs": "0:8"})
     buffer, _ = explore("cheetah", config, progress=False, device="cpu")
     trainer = PriorTrainer(buffer, config, np.zeros(6, np.float32), np.ones(6, np.float32), "cpu")
     trainer.train(config.train_steps, progress=False)

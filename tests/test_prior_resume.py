@@ -22,10 +22,8 @@ from forge.prior import PriorConfig, PriorTrainer, pretrain
 from forge.prior.pretrain import EXPLORE_DIR, EXPLORE_PARTIAL, METRICS_FILE, RUN_FILE, TRAIN_CHECKPOINT
 from forge.prior.exploration import EXPLORE_STATE, _Exploration, explore
 from forge.stopping import Terminated, stop_on_sigterm
+from helpers import TINY_PRIOR as TINY
 
-TINY = {"explore.steps": 600, "explore.seed_steps": 300, "explore.episode_steps": 100, "train_steps": 120, "hidden_dim": 32, "phi.hidden_dim": 32, "feature_dim": 8,
-            "explore.hidden_dim": 32, "rnd.hidden": 32, "rnd.out": 16, "batch_size": 32, "explore.batch_size": 32, "cov_samples": 200,
-            "cov_refresh": 25, "explore.truncate_stuck": 0, "threads": 1, "device": "cpu"}
 
 
 def tiny_config(**kw) -> PriorConfig:
