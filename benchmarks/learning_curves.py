@@ -23,7 +23,9 @@ Usage (what benchmarks/RESULTS.md records):
 
 ``--workers 2`` runs two cells at once, each on one torch thread (2-core machines: never more
 workers than cores, see RESULTS.md on oversubscribed threads). ``--set key=value`` overrides an
-AdaptConfig field of the ``cpu`` preset for the FORGE starts (recorded with the cell).
+AdaptConfig field of the ``cpu`` preset for the FORGE starts (recorded with the cell). ``--prior-settings``
+starts them from the settings ``forge calibrate --write`` stored with the prior (a run with that prior
+does so by itself; a study states it, so that its cells say what they measured), under any ``--set``.
 """
 
 from __future__ import annotations
@@ -161,6 +163,29 @@ def parse_overrides(items: list[str]) -> tuple[tuple[str, Any], ...]:
         return tuple(parse_assignment(item) for item in items)
     except ConfigError as exc:
         raise SystemExit(str(exc)) from None
+
+
+def with_prior_settings(prior: str, overrides: tuple[tuple[str, Any], ...]) -> tuple[tuple[str, Any], ...]:
+    """The prior's own fine-tuning settings (``PRIOR/finetune_settings.json``) with ``overrides`` on top.
+
+    The stored settings come first in their file's order and a ``--set`` of the same key replaces its
+    value, so the cell records one value per key: what it ran with."""
+    from forge.adapt.body_settings import read_body_settings, settings_path
+    from forge.errors import ConfigError
+
+    try:
+        body = read_body_settings(prior)
+    except ConfigError as exc:
+        raise SystemExit(str(exc)) from None
+    if body is None:
+        raise SystemExit(f"--prior-settings: {settings_path(prior)} does not exist; "
+                         "store a body's settings with forge calibrate PRIOR ... --write")
+    if body.preset != "cpu":
+        raise SystemExit(f"--prior-settings: {settings_path(prior)} holds settings over the {body.preset!r} "
+                         "preset; the FORGE starts here fine-tune over the 'cpu' preset")
+    merged = dict(body.settings)
+    merged.update(dict(overrides))
+    return tuple(merged.items())
 
 
 def run_cell(cell: Cell, progress_queue: Any = None) -> str:
@@ -317,6 +342,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--threshold", type=float, default=1.5, help="fitness for the time-to-reach column")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--prior-settings", action="store_true",
+                        help="start the FORGE starts from the settings forge calibrate --write stored with the prior")
     parser.add_argument("--out", default="learning_curves.jsonl", help="results file (JSON lines; resumed)")
     parser.add_argument("--summary", default=None, metavar="FILE", help="only print the tables of FILE")
     args = parser.parse_args(argv)
@@ -331,6 +358,8 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"--prior is needed for the starts prior and fresh on {args.task}")
     prior = str(Path(args.prior).resolve()) if args.prior else str(packaged_prior())
     overrides = parse_overrides(args.overrides)
+    if args.prior_settings:
+        overrides = with_prior_settings(prior, overrides)
     marks = tuple(sorted(set(args.checkpoints)))
     task_files = tuple(str(Path(f).resolve()) for f in args.task_files)
     if args.reward_files:

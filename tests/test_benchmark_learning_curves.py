@@ -65,6 +65,26 @@ def test_results_file_resumes_by_cell_and_ignores_a_cut_line(lc, tmp_path):
         ("skill_intercept", True), ("lr", 0.001), ("name", "x"))
 
 
+def test_prior_settings_become_the_cells_overrides_under_set(lc, tmp_path):
+    """--prior-settings reads what forge calibrate --write stored; a --set of the same key wins and the
+    cell records one value per key."""
+    prior = tmp_path / "prior"
+    prior.mkdir()
+    with pytest.raises(SystemExit, match="does not exist; store a body's settings with forge calibrate"):
+        lc.with_prior_settings(str(prior), ())
+    (prior / "finetune_settings.json").write_text(json.dumps(
+        {"preset": "cpu", "settings": {"refit_every": 1000000, "actor_anchor": 4.0}}))
+    assert lc.with_prior_settings(str(prior), ()) == (("refit_every", 1000000), ("actor_anchor", 4.0))
+    assert lc.with_prior_settings(str(prior), (("actor_anchor", 1.0), ("lr", 3e-4))) == (
+        ("refit_every", 1000000), ("actor_anchor", 1.0), ("lr", 3e-4))
+    (prior / "finetune_settings.json").write_text(json.dumps({"preset": "paper", "settings": {"actor_anchor": 4.0}}))
+    with pytest.raises(SystemExit, match="over the 'paper' preset"):
+        lc.with_prior_settings(str(prior), ())
+    (prior / "finetune_settings.json").write_text(json.dumps({"preset": "cpu", "settings": {"no_such_field": 1}}))
+    with pytest.raises(SystemExit, match="finetune_settings.json"):
+        lc.with_prior_settings(str(prior), ())
+
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
