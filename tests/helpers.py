@@ -7,8 +7,11 @@ tests/test_execution_serial.py and tests/test_execution_ray.py cover.
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 import time
 from pathlib import Path
+from types import ModuleType
 
 from forge.evolution.config import EvolutionConfig, RunConfig
 from forge.evolution.loop import RunOutcome, run_evolution
@@ -120,3 +123,14 @@ def forward_velocity_tuner(prior, task=None, relabel_size: int = 2000, **setting
     program = RewardProgram.from_source((task.starter_dir / "forward_velocity.py").read_text(), task)
     config = AdaptConfig.from_preset("cpu", relabel_size=relabel_size, **settings)
     return SFFineTuner(prior, task, CandidateReward(task, program), config, seed=0)
+
+
+def load_benchmark(name: str) -> ModuleType:
+    """benchmarks/NAME.py imported as module NAME (the scripts are no package; dataclasses look their
+    module up by name, so it is registered in sys.modules)."""
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module

@@ -2,25 +2,18 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
 from forge.software import software
-
-PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "learning_curves.py"
+from helpers import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def lc():
-    spec = importlib.util.spec_from_file_location("learning_curves", PATH)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up by name
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("learning_curves")
 
 
 def row(lc, start, seed, fits, walls, reward="forward_velocity"):

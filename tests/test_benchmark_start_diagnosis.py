@@ -3,26 +3,19 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
-PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "start_diagnosis.py"
+from helpers import load_benchmark
+import torch
 
 
 @pytest.fixture(scope="module")
 def sd():
-    spec = importlib.util.spec_from_file_location("start_diagnosis", PATH)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("start_diagnosis")
 
 
 def test_discounted_returns_by_hand(sd):

@@ -14,8 +14,8 @@ from forge.adapt import AdaptConfig, train_candidate
 from forge.adapt.bench import untrained_prior
 from forge.adapt.body_settings import BodySettings, read_body_settings, settings_path, write_body_settings
 from forge.studies.calibration import (
-    CELLS_FILE, DEFAULT_CANDIDATES, Candidate, CalibrationSpec, CandidateSummary, choose, parse_candidate,
-    reward_digest, run_calibration, separation, table_rows,
+    CELLS_FILE, DEFAULT_CANDIDATES, Candidate, CalibrationSpec, CandidateSummary, choose, explain, level_with,
+    parse_candidate, reward_digest, run_calibration, separation, table_rows,
 )
 from forge.cli import build_app
 from forge.errors import ConfigError
@@ -59,15 +59,18 @@ def test_candidates_parse_by_name_or_by_settings():
     assert _spec().env_steps == 2 * 2 * 100
 
 
-def test_the_best_mean_is_chosen_a_tie_goes_to_the_earlier_and_a_failure_cannot_win():
+def test_the_mean_rule_takes_the_best_mean_a_tie_goes_to_the_earlier_and_a_failure_cannot_win():
     a, b, c = Candidate("preset"), Candidate("b", (("lr", 1e-4),)), Candidate("c", (("lr", 1e-5),))
     summaries = [CandidateSummary(a, (1.0, 2.0, 3.0)), CandidateSummary(b, (0.5, 2.5, 3.0)),
                  CandidateSummary(c, (9.0, 9.0), failed=1)]
-    assert choose(summaries).candidate == a  # 2.0 each: the earlier one
+    assert choose(summaries, "mean").candidate == a  # 2.0 each: the earlier one
     summaries[1] = CandidateSummary(b, (0.5, 2.5, 3.1))
-    assert choose(summaries).candidate == b and choose(summaries).worst == 0.5
-    with pytest.raises(ConfigError, match="no candidate finished"):
-        choose([CandidateSummary(c, (), failed=2)])
+    assert choose(summaries, "mean").candidate == b and choose(summaries, "mean").worst == 0.5
+    for rule in ("mean", "steady", "worst"):
+        with pytest.raises(ConfigError, match="no candidate finished"):
+            choose([CandidateSummary(c, (), failed=2)], rule)
+    with pytest.raises(ConfigError, match="unknown calibration rule 'best'; choose one of steady, mean, worst"):
+        choose(summaries, "best")
     # b leads a by 0.033 with stds of 1.36 and 1.0 over 3 seeds: a standard error of 0.98, no clear lead
     apart = separation(summaries, summaries[1])
     assert apart.runner_up == "preset" and apart.lead == pytest.approx(0.1 / 3)
@@ -77,7 +80,44 @@ def test_the_best_mean_is_chosen_a_tie_goes_to_the_earlier_and_a_failure_cannot_
     # the chosen one compares by name: a summary made again is the same candidate, never its own runner-up
     again = separation(far, CandidateSummary(b, (3.0, 3.1, 2.9)))
     assert again.runner_up == "preset" and again.lead == pytest.approx(2.0)
+    assert separation(far, far[0]).lead == pytest.approx(-2.0)  # behind the best mean: a negative lead
 
+
+def test_the_steady_rule_takes_a_clear_leader_and_otherwise_the_best_worst_seed_level_with_it():
+    """Ant's third exploration seed, measured (benchmarks/RESULTS.md): the best mean of three seeds rests on
+    one seed of 7.24 m; the steady rule takes the setting whose seeds all walk, which held out walked on
+    every seed where the lucky one fell to 0.24 m."""
+    preset, slower, keep = (Candidate("preset"), Candidate("slower-actor", (("lr", 3e-4),)),
+                            Candidate("keep-start", (("actor_anchor", 4.0),)))
+    a2 = [CandidateSummary(preset, (2.17, 4.36, 0.75)), CandidateSummary(slower, (7.24, 0.34, 0.24)),
+          CandidateSummary(keep, (2.54, 2.13, 2.85))]
+    assert choose(a2, "mean").candidate == slower  # 2.61 against 2.51 and 2.43
+    assert [s.candidate for s in level_with(a2, a2[1])] == [preset, slower, keep]  # nobody is clearly behind
+    assert choose(a2).candidate == keep and choose(a2, "worst").candidate == keep  # worst seeds 0.75, 0.24, 2.13
+    assert explain(a2, a2[2], "steady") == (
+        "slower-actor has the best mean, but its lead over keep-start (0.1) is within two standard errors of the "
+        "seeds' noise (4.65), and of the candidates level with it keep-start's worst seed (2.13) is the best")
+    assert explain(a2, a2[2], "worst") == "chosen by its worst seed (2.13); slower-actor has the best mean, 0.1 ahead"
+    # a clear lead is kept even when a steadier candidate exists (Ant's seed-0 prior: keep-start by 1.73 m
+    # against two standard errors of 1.55, over the preset whose worst seed is lower anyway)
+    a0 = [CandidateSummary(preset, (2.33, 1.25, 2.33)), CandidateSummary(slower, (2.33, 0.23, -1.18)),
+          CandidateSummary(keep, (2.33, 4.30, 4.47))]
+    assert choose(a0).candidate == keep and explain(a0, a0[2], "steady") is None
+    clear = [CandidateSummary(preset, (1.0, 1.0, 1.0)), CandidateSummary(slower, (1.9, 2.0, 2.1)),
+             CandidateSummary(keep, (0.8, 3.0, 3.1))]
+    assert choose(clear).candidate == slower  # keep-start (2.3, worst 0.8) is level; slower-actor's worst is best
+    assert choose(clear, "mean").candidate == keep and choose(clear, "worst").candidate == slower
+    clear[1:] = [CandidateSummary(slower, (0.9, 1.0, 1.1)), CandidateSummary(keep, (2.8, 3.0, 3.1))]
+    assert [s.candidate for s in level_with(clear, clear[2])] == [keep]  # 2.97 clearly ahead of 1.0 and 1.0
+    assert choose(clear).candidate == keep
+    assert choose(clear[:2], "worst").candidate == preset  # worst seeds 1.0 and 0.9
+    assert choose([clear[0], CandidateSummary(slower, (1.0, 1.0, 1.0))], "worst").candidate == preset  # a tie: first
+    # a candidate whose mean is level with the leader's but whose seeds failed is never chosen
+    failed = [CandidateSummary(preset, (2.0, 2.1)), CandidateSummary(keep, (2.0, 2.1, 2.05), failed=1)]
+    assert choose(failed).candidate == preset and choose(failed, "worst").candidate == preset
+    # one seed each: no spread to weigh, the best mean (the best worst seed too) is chosen
+    single = [CandidateSummary(preset, (1.0,)), CandidateSummary(keep, (1.5,))]
+    assert choose(single).candidate == keep and explain(single, single[1], "steady") is None
 
 
 def test_the_printed_table_shows_a_humanoids_seeds_to_three_decimals_and_a_cheetahs_to_two():
@@ -129,6 +169,7 @@ def test_a_calibration_scores_what_a_run_would_and_resumes_cell_by_cell(prior_di
     assert resumed.chosen().candidate.name == choose(result.summaries).candidate.name
     record = resumed.record("forge calibrate ...")
     assert record["env_steps"] == 400 and record["chosen"] == resumed.chosen().candidate.name
+    assert record["rule"] == "steady" and resumed.record(rule="mean")["rule"] == "mean"
     # the same folder with other settings is refused, not mixed
     with pytest.raises(ConfigError, match="holds a calibration of other settings.*budget"):
         run_calibration(prior_dir, _spec(budget=300), REWARD, out)
@@ -193,9 +234,17 @@ def test_forge_calibrate_writes_the_choice_that_coverage_then_shows(prior_dir, t
     chosen = read_body_settings(prior)
     assert chosen.calibration["chosen"] == payload["chosen"] and chosen.calibration["task"] == "cheetah-run"
     assert chosen.settings == ({} if payload["chosen"] == "preset" else {"batch_size": 32, "relabel_size": 500})
+    assert chosen.calibration["rule"] == "steady" == payload["rule"]
+    # a finished study chooses again under another rule without training a cell
+    cells = (tmp_path / "cal" / CELLS_FILE).read_text()
+    again = CliRunner().invoke(build_app(), args[:-2] + ["--rule", "mean", "--json"])
+    assert again.exit_code == 0, again.output
+    assert json.loads(again.stdout)["rule"] == "mean" and (tmp_path / "cal" / CELLS_FILE).read_text() == cells
+    wrong = CliRunner().invoke(build_app(), args + ["--rule", "best"])
+    assert wrong.exit_code == 2 and "unknown --rule 'best'; choose one of steady, mean, worst" in wrong.output
     cover = CliRunner().invoke(build_app(), ["coverage", str(prior)])
     assert cover.exit_code == 0, cover.output
-    assert "chosen by forge calibrate on cheetah-run from 2 candidates" in " ".join(cover.stdout.split())
+    assert "chosen by forge calibrate on cheetah-run from 2 candidates by the steady rule" in " ".join(cover.stdout.split())
     missing = CliRunner().invoke(build_app(), ["calibrate", str(tmp_path), "--task", "cheetah-run", "--reward-file",
                                                str(reward), "--out", str(tmp_path / "x")])
     assert missing.exit_code == 2 and "holds no finished skill prior" in " ".join(missing.output.split())

@@ -44,7 +44,9 @@ def settings_line(body: BodySettings | None) -> str:
         return f"fine-tuning settings: the adapt preset's (no {SETTINGS_FILE}; forge calibrate chooses some)"
     items = ", ".join(f"{k}={v}" for k, v in sorted(body.settings.items())) or "none"
     chosen = body.calibration.get("task")
-    how = f", chosen by forge calibrate on {chosen} from {len(body.calibration.get('candidates', []))} candidates" if chosen else ""
+    rule = body.calibration.get("rule", "mean")  # files written before the rule was recorded chose by the mean
+    how = (f", chosen by forge calibrate on {chosen} from {len(body.calibration.get('candidates', []))} candidates "
+           f"by the {rule} rule" if chosen else "")
     return f"fine-tuning settings: {items} over the {body.preset} preset ({SETTINGS_FILE}{how})"
 
 

@@ -34,10 +34,15 @@ def register(app: typer.Typer) -> None:
         ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster address (with --executor ray)."),
         cpus_per_candidate: Optional[float] = typer.Option(None, "--cpus-per-candidate", help="Cores each cell holds (1)."),
         gpus_per_candidate: float = typer.Option(0.0, "--gpus-per-candidate", help="GPUs each Ray cell holds (e.g. 0.5)."),
+        rule: str = typer.Option(
+            "steady", "--rule",
+            help="How to choose: steady (the best mean, or when the seeds leave it level with others, the one of "
+                 "those with the best worst seed), mean (the best mean) or worst (the best worst seed). A finished "
+                 "study chooses again without training."),
         write: bool = typer.Option(False, "--write", help="Store the chosen settings in PRIOR/finetune_settings.json."),
         as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     ) -> None:
-        """Fine-tune π0/ψ0 with a few candidate settings × seeds; pick the best mean fitness for this body."""
+        """Fine-tune π0/ψ0 with a few candidate settings × seeds; pick the steadiest good one for this body."""
 
         def run() -> None:
             from rich.table import Table
@@ -45,8 +50,8 @@ def register(app: typer.Typer) -> None:
             from forge.adapt.body_settings import BodySettings, settings_path, write_body_settings
             from forge.cli.evolution import _task_files
             from forge.evolution.config import ExecutorConfig
-            from forge.studies.calibration import ZERO_SHOT, DEFAULT_CANDIDATES, CalibrationSpec, parse_candidate
-            from forge.studies.calibration import reward_digest, separation, table_rows
+            from forge.studies.calibration import RULES, ZERO_SHOT, DEFAULT_CANDIDATES, CalibrationSpec, parse_candidate
+            from forge.studies.calibration import explain, reward_digest, separation, table_rows
             from forge.studies.calibration import run_calibration
             from forge.errors import ConfigError
             from forge.evolution.settings import parse_overrides
@@ -57,6 +62,8 @@ def register(app: typer.Typer) -> None:
                 raise ConfigError(f"{prior} holds no finished skill prior (no {MANIFEST}); make one with forge pretrain")
             if not reward_file.is_file():
                 raise ConfigError(f"reward file {reward_file} does not exist")
+            if rule not in RULES:
+                raise ConfigError(f"unknown --rule {rule!r}; choose one of {', '.join(RULES)}")
             candidates = [parse_candidate(c) for c in candidate] if candidate else list(DEFAULT_CANDIDATES)
             if "preset" not in [c.name for c in candidates]:
                 candidates.insert(0, DEFAULT_CANDIDATES[0])
@@ -89,16 +96,16 @@ def register(app: typer.Typer) -> None:
                 console.print(f"[yellow]stopped; finished cells are in {out_dir}; the same command resumes[/]")
                 raise typer.Exit(130) from None
             bar.close()
-            best = result.chosen()
+            best = result.chosen(rule)
             apart = separation(result.summaries, best)
             command = "forge " + " ".join(shlex.quote(a) for a in sys.argv[1:])
             if write:
                 chosen = BodySettings(preset=spec.preset, settings=best.candidate.overrides(),
-                                      calibration=result.record(command))
+                                      calibration=result.record(command, rule))
                 write_body_settings(prior, chosen)
             if as_json:
                 zero = result.zero_shot
-                print(json.dumps({"chosen": best.candidate.name, "env_steps": spec.env_steps,
+                print(json.dumps({"rule": rule, "chosen": best.candidate.name, "env_steps": spec.env_steps,
                                   "candidates": [s.to_dict() for s in result.summaries],
                                   "zero_shot": None if zero is None else zero.to_dict(),
                                   "separation": None if apart is None else apart.to_dict(),
@@ -112,10 +119,9 @@ def register(app: typer.Typer) -> None:
             out.print(table)
             out.print(f"chosen: [bold]{best.candidate.name}[/] ({best.candidate.describe()}); "
                       f"the calibration cost {spec.env_steps:,} env steps")
-            if apart is not None and not apart.clear:
-                out.print(f"[yellow]its lead over {apart.runner_up} ({apart.lead:.3f}) is within two standard errors "
-                          f"of the seeds' noise ({2 * apart.standard_error:.3f}): more seeds (--seed) would tell them "
-                          "apart[/]")
+            why = explain(result.summaries, best, rule)
+            if why is not None:
+                out.print(f"[yellow]{why}[/]")
             if write:
                 out.print(f"wrote {settings_path(prior)}: runs with --prior {prior} now fine-tune with these settings "
                           "(--set adapt.KEY=... still overrides them)")

@@ -7,8 +7,9 @@ walks and whose reward pays for pushing less, only keeping z* and anchoring the 
 the walk. So a body's settings are chosen once, like its prior: :func:`run_calibration` fine-tunes
 pi0/psi0 under one reward (the body's standard one) with each candidate for every seed, each cell a
 job on an executor (serial, or Ray across a cluster) exactly like an evolution's child, scored with
-the task's deterministic evaluation; :func:`choose` takes the best mean, and ``forge calibrate
---write`` stores the choice in the prior (:mod:`forge.adapt.body_settings`).
+the task's deterministic evaluation; :func:`choose` takes the best mean unless the seeds' noise
+leaves it level with others, then the steadiest of those, and ``forge calibrate --write`` stores the
+choice in the prior (:mod:`forge.adapt.body_settings`).
 
 A calibration is a study directory: ``spec.json`` (what it measures) and ``cells.jsonl`` (one line
 per finished cell, fsynced, each with the settings it ran with), so a killed calibration resumes cell
@@ -202,17 +203,57 @@ def summary_of(candidate: Candidate, rows: Sequence[Mapping[str, Any]]) -> Candi
                             sum(r.get("error") is not None for r in mine))
 
 
-def choose(summaries: Sequence[CandidateSummary]) -> CandidateSummary:
-    """The candidate with the best mean fitness over its seeds; a candidate with a failed cell cannot be
-    chosen, and a tie goes to the earlier candidate (the preset comes first by default)."""
+RULES = ("steady", "mean", "worst")
+"""How :func:`choose` ranks candidates; ``steady`` by default (docs/adapt.md, "How the choice is made")."""
+
+
+def _eligible(summaries: Sequence[CandidateSummary]) -> list[CandidateSummary]:
     eligible = [s for s in summaries if s.fitness and not s.failed]
     if not eligible:
         raise ConfigError("no candidate finished all of its cells without failing; nothing to choose")
-    best = eligible[0]
-    for s in eligible[1:]:
-        if s.mean > best.mean:
+    return eligible
+
+
+def _first_best(candidates: Sequence[CandidateSummary], key: Callable[[CandidateSummary], Any]) -> CandidateSummary:
+    """The candidate with the largest key; a tie goes to the earlier one (the preset comes first by default)."""
+    best = candidates[0]
+    for s in candidates[1:]:
+        if key(s) > key(best):
             best = s
     return best
+
+
+def best_mean(summaries: Sequence[CandidateSummary]) -> CandidateSummary:
+    """The eligible candidate with the best mean fitness over its seeds."""
+    return _first_best(_eligible(summaries), lambda s: s.mean)
+
+
+def level_with(summaries: Sequence[CandidateSummary], leader: CandidateSummary) -> list[CandidateSummary]:
+    """The eligible candidates the leader is not clearly ahead of (within two standard errors of the
+    difference of the means, :class:`Separation`), the leader among them, in the given order."""
+    return [s for s in _eligible(summaries)
+            if s.candidate.name == leader.candidate.name or not _apart(leader, s).clear]
+
+
+def choose(summaries: Sequence[CandidateSummary], rule: str = "steady") -> CandidateSummary:
+    """The candidate a calibration stores; a candidate with a failed cell cannot be chosen.
+
+    - ``mean``: the best mean fitness over the seeds.
+    - ``worst``: the best worst seed.
+    - ``steady`` (the default): the best mean when its lead is clear; when it is not, of the candidates
+      level with it within the seeds' noise, the one whose worst seed is best. Three seeds rarely tell two
+      settings apart, and then a setting whose seeds all do about as well is worth more than one whose mean
+      rests on one lucky seed: a run's children are each fine-tuned once, on one seed, so a setting that
+      sometimes holds still makes the search rank rewards by luck (benchmarks/RESULTS.md, "How the
+      calibration chooses").
+
+    Ties go to the higher mean, then to the earlier candidate."""
+    if rule not in RULES:
+        raise ConfigError(f"unknown calibration rule {rule!r}; choose one of {', '.join(RULES)}")
+    if rule == "mean":
+        return best_mean(summaries)
+    pool = _eligible(summaries) if rule == "worst" else level_with(summaries, best_mean(summaries))
+    return _first_best(pool, lambda s: (s.worst, s.mean))
 
 
 @dataclass(frozen=True)
@@ -232,14 +273,37 @@ class Separation:
         return {**asdict(self), "clear": self.clear}
 
 
+def _apart(best: CandidateSummary, other: CandidateSummary) -> Separation:
+    se = math.sqrt(best.std ** 2 / len(best.fitness) + other.std ** 2 / len(other.fitness))
+    return Separation(other.candidate.name, best.mean - other.mean, se)
+
+
 def separation(summaries: Sequence[CandidateSummary], best: CandidateSummary) -> Separation | None:
-    """The chosen candidate's lead over the next best eligible one; None when there is no other."""
+    """``best``'s lead in mean over the next best eligible candidate (negative when that one's mean is
+    higher); None when there is no other."""
     others = [s for s in summaries if s.candidate.name != best.candidate.name and s.fitness and not s.failed]
     if not others:
         return None
-    second = max(others, key=lambda s: s.mean)
-    se = math.sqrt(best.std ** 2 / len(best.fitness) + second.std ** 2 / len(second.fitness))
-    return Separation(second.candidate.name, best.mean - second.mean, se)
+    return _apart(best, max(others, key=lambda s: s.mean))
+
+
+def explain(summaries: Sequence[CandidateSummary], chosen: CandidateSummary, rule: str) -> str | None:
+    """One sentence on a choice the numbers leave open, or None when the chosen mean leads clearly."""
+    leader = best_mean(summaries)
+    if chosen.candidate.name != leader.candidate.name:
+        gap = leader.mean - chosen.mean
+        if rule == "worst":
+            return (f"chosen by its worst seed ({chosen.worst:.3g}); {leader.candidate.name} has the best mean, "
+                    f"{gap:.3g} ahead")
+        noise = 2 * _apart(leader, chosen).standard_error
+        return (f"{leader.candidate.name} has the best mean, but its lead over {chosen.candidate.name} ({gap:.3g}) "
+                f"is within two standard errors of the seeds' noise ({noise:.3g}), and of the candidates level "
+                f"with it {chosen.candidate.name}'s worst seed ({chosen.worst:.3g}) is the best")
+    apart = separation(summaries, chosen)
+    if apart is None or apart.clear:
+        return None
+    return (f"its lead over {apart.runner_up} ({apart.lead:.3g}) is within two standard errors of the seeds' "
+            f"noise ({2 * apart.standard_error:.3g}): more seeds (--seed) would tell them apart")
 
 
 @dataclass
@@ -265,19 +329,19 @@ class Calibration:
         done = {(r["candidate"], r["seed"]) for r in self.rows}
         return all((name, s) in done for name in cell_names(self.spec) for s in self.spec.seeds)
 
-    def chosen(self) -> CandidateSummary:
+    def chosen(self, rule: str = "steady") -> CandidateSummary:
         if not self.complete:
             raise ConfigError("the calibration has unfinished cells; run it to the end before choosing")
-        return choose(self.summaries)
+        return choose(self.summaries, rule)
 
-    def record(self, command: str = "") -> dict[str, Any]:
+    def record(self, command: str = "", rule: str = "steady") -> dict[str, Any]:
         """What the prior's settings file keeps about how its settings were chosen."""
-        best = self.chosen()
+        best = self.chosen(rule)
         zero, summaries = self.zero_shot, self.summaries
         apart = separation(summaries, best)
         return {"task": self.spec.task, "reward_sha256": self.spec.reward_sha256, "budget": self.spec.budget,
                 "seeds": list(self.spec.seeds), "eval_episodes": self.spec.eval_episodes,
-                "env_steps": self.spec.env_steps, "chosen": best.candidate.name,
+                "env_steps": self.spec.env_steps, "rule": rule, "chosen": best.candidate.name,
                 "separation": None if apart is None else apart.to_dict(),
                 "candidates": [s.to_dict() for s in summaries],
                 "zero_shot": None if zero is None else zero.to_dict(), "command": command}
