@@ -24,7 +24,8 @@ def git(repo: Path, *args: str) -> str:
 
 def test_versions_name_forge_its_libraries_and_python():
     found = versions()
-    assert list(found) == ["forge", "torch", "gymnasium", "mujoco", "ray", "stable-baselines3", "python"]
+    assert list(found) == ["forge", "torch", "gymnasium", "mujoco", "ray", "stable-baselines3", "sb3-contrib",
+                           "colorednoise", "python"]
     assert found["torch"].startswith("2.") and found["python"].count(".") == 2
 
 
@@ -97,6 +98,8 @@ def test_what_changed_between_two_records():
     assert describe_source({"commit": "a" * 40, "dirty": None}) == "aaaaaaaaaa (uncommitted changes unknown)"
     assert software_changes({"forge": "0.1.0", "ray": "2.6"}, {"forge": "0.1.0"}) == ["ray: 2.6 -> not installed"]
     assert describe_source(None) == "no git checkout"
+    # a record written before a library was recorded (sb3-contrib, colorednoise) is not a change
+    assert software_changes(before, dict(before, **{"sb3-contrib": "2.7.0", "colorednoise": "2.2.0"})) == []
 
 
 def test_a_study_counts_the_rows_made_otherwise():

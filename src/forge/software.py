@@ -16,7 +16,11 @@ from pathlib import Path
 from typing import Any, Mapping
 
 LIBRARIES = (("forge", "forge-rl"), ("torch", "torch"), ("gymnasium", "gymnasium"), ("mujoco", "mujoco"),
-             ("ray", "ray"), ("stable-baselines3", "stable-baselines3"))
+             ("ray", "ray"), ("stable-baselines3", "stable-baselines3"), ("sb3-contrib", "sb3-contrib"),
+             ("colorednoise", "colorednoise"))
+"""(name in the record, distribution): the libraries whose code computes a result. sb3-contrib trains the
+CrossQ baseline and colorednoise draws the coloured action noise; a name a record lacks (one written
+before it was added) is not a change (:func:`software_changes` compares the recorded names only)."""
 GIT_TIMEOUT_S = 5.0
 
 
