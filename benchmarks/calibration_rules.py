@@ -34,6 +34,10 @@ MEASURED: dict[str, dict[str, Any]] = {
     "Walker2d R1": {"sac": 0.86, "lead": 0.5, "settings": {
         "preset": [1.62, 1.94, 1.68, 1.50, 2.37, 1.97, 1.33, 2.11, 3.76, 1.60, 1.90, 1.82],
         "n-step": [1.74, 0.92, 1.30, 1.80, 2.51, 2.60, 1.28, 2.53, 3.74, 3.09, 0.97, 3.09]}},
+    # keep-start on R1: RESULTS "How the calibration chooses" (a steady setting that does not learn)
+    "Walker2d R1 keep-start": {"sac": 0.86, "lead": 0.5, "settings": {
+        "preset": [1.62, 1.94, 1.68, 1.50, 2.37, 1.97, 1.33, 2.11, 3.76, 1.60, 1.90, 1.82],
+        "keep-start": [0.95, 0.92, 0.94, 0.94, 0.92, 0.93, 0.90, 0.93, 0.91, 0.93, 0.94, 0.57]}},
     # metres at 10K, ten evaluation episodes; RESULTS "Ant-v5: each prior's settings chosen by forge calibrate";
     # SB3 SAC on twelve seeds, "How the calibration chooses"
     "Ant A0": {"sac": 1.08, "lead": 0.5, "settings": {
@@ -42,6 +46,16 @@ MEASURED: dict[str, dict[str, Any]] = {
     "Ant A2": {"sac": 1.08, "lead": 0.5, "settings": {
         "slower-actor": [7.24, 0.34, 0.24, 6.62, 3.91, 0.86],
         "keep-start": [2.54, 2.13, 2.85, 1.66, 2.65, 1.97]}},
+    # n-step returns (n_step=3) over each prior's steady choice; RESULTS "Ant-v5: n-step returns on the three priors"
+    "Ant A0 n-step": {"sac": 1.08, "lead": 0.5, "settings": {
+        "keep-start": [2.33, 4.30, 4.47, 2.33, 3.74, 4.61],
+        "keep-start+n-step": [2.33, 6.00, 3.13, 4.65, 5.01, 5.02]}},
+    "Ant A1 n-step": {"sac": 1.08, "lead": 0.5, "settings": {
+        "preset": [2.59, 2.88, 2.88, 1.63, 3.58, 1.69],
+        "n-step": [0.17, 2.88, 2.88, -3.72, -0.11, 3.22]}},
+    "Ant A2 n-step": {"sac": 1.08, "lead": 0.5, "settings": {
+        "keep-start": [2.54, 2.13, 2.85, 1.66, 2.65, 1.97],
+        "keep-start+n-step": [2.28, 2.90, 2.59, 2.46, 3.02, 1.54]}},
     # m/s over the full 1000-step horizon (15 s: 0.5 m is 0.033), ten evaluation episodes;
     # RESULTS "humanoid-locomotion: the prior calibrated with ten evaluation episodes"
     "humanoid T1u1s1": {"sac": 0.021, "lead": 0.5 / 15, "settings": {
