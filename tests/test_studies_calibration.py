@@ -241,7 +241,7 @@ def test_forge_calibrate_writes_the_choice_that_coverage_then_shows(prior_dir, t
     assert again.exit_code == 0, again.output
     assert json.loads(again.stdout)["rule"] == "mean" and (tmp_path / "cal" / CELLS_FILE).read_text() == cells
     wrong = CliRunner().invoke(build_app(), args + ["--rule", "best"])
-    assert wrong.exit_code == 2 and "unknown --rule 'best'; choose one of steady, mean, worst" in wrong.output
+    assert wrong.exit_code == 2 and "unknown calibration rule 'best'; choose one of steady, mean, worst" in wrong.output
     cover = CliRunner().invoke(build_app(), ["coverage", str(prior)])
     assert cover.exit_code == 0, cover.output
     assert "chosen by forge calibrate on cheetah-run from 2 candidates by the steady rule" in " ".join(cover.stdout.split())

@@ -50,8 +50,8 @@ def register(app: typer.Typer) -> None:
             from forge.adapt.body_settings import BodySettings, settings_path, write_body_settings
             from forge.cli.evolution import _task_files
             from forge.evolution.config import ExecutorConfig
-            from forge.studies.calibration import RULES, ZERO_SHOT, DEFAULT_CANDIDATES, CalibrationSpec, parse_candidate
-            from forge.studies.calibration import explain, reward_digest, separation, table_rows
+            from forge.studies.calibration import ZERO_SHOT, DEFAULT_CANDIDATES, CalibrationSpec, parse_candidate
+            from forge.studies.calibration import check_rule, explain, reward_digest, separation, table_rows
             from forge.studies.calibration import run_calibration
             from forge.errors import ConfigError
             from forge.evolution.settings import parse_overrides
@@ -62,8 +62,7 @@ def register(app: typer.Typer) -> None:
                 raise ConfigError(f"{prior} holds no finished skill prior (no {MANIFEST}); make one with forge pretrain")
             if not reward_file.is_file():
                 raise ConfigError(f"reward file {reward_file} does not exist")
-            if rule not in RULES:
-                raise ConfigError(f"unknown --rule {rule!r}; choose one of {', '.join(RULES)}")
+            check_rule(rule)
             candidates = [parse_candidate(c) for c in candidate] if candidate else list(DEFAULT_CANDIDATES)
             if "preset" not in [c.name for c in candidates]:
                 candidates.insert(0, DEFAULT_CANDIDATES[0])

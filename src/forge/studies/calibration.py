@@ -207,6 +207,14 @@ RULES = ("steady", "mean", "worst")
 """How :func:`choose` ranks candidates; ``steady`` by default (docs/adapt.md, "How the choice is made")."""
 
 
+def check_rule(rule: str) -> str:
+    """``rule`` when :func:`choose` knows it; otherwise a ConfigError naming the rules (``forge calibrate``
+    asks before it trains a cell)."""
+    if rule not in RULES:
+        raise ConfigError(f"unknown calibration rule {rule!r}; choose one of {', '.join(RULES)}")
+    return rule
+
+
 def _eligible(summaries: Sequence[CandidateSummary]) -> list[CandidateSummary]:
     eligible = [s for s in summaries if s.fitness and not s.failed]
     if not eligible:
@@ -248,9 +256,7 @@ def choose(summaries: Sequence[CandidateSummary], rule: str = "steady") -> Candi
       calibration chooses").
 
     Ties go to the higher mean, then to the earlier candidate."""
-    if rule not in RULES:
-        raise ConfigError(f"unknown calibration rule {rule!r}; choose one of {', '.join(RULES)}")
-    if rule == "mean":
+    if check_rule(rule) == "mean":
         return best_mean(summaries)
     pool = _eligible(summaries) if rule == "worst" else level_with(summaries, best_mean(summaries))
     return _first_best(pool, lambda s: (s.worst, s.mean))
