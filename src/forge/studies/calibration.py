@@ -222,18 +222,10 @@ def _eligible(summaries: Sequence[CandidateSummary]) -> list[CandidateSummary]:
     return eligible
 
 
-def _first_best(candidates: Sequence[CandidateSummary], key: Callable[[CandidateSummary], Any]) -> CandidateSummary:
-    """The candidate with the largest key; a tie goes to the earlier one (the preset comes first by default)."""
-    best = candidates[0]
-    for s in candidates[1:]:
-        if key(s) > key(best):
-            best = s
-    return best
-
-
 def best_mean(summaries: Sequence[CandidateSummary]) -> CandidateSummary:
-    """The eligible candidate with the best mean fitness over its seeds."""
-    return _first_best(_eligible(summaries), lambda s: s.mean)
+    """The eligible candidate with the best mean fitness over its seeds (``max`` keeps the first of equals,
+    so a tie goes to the earlier candidate: the preset comes first by default)."""
+    return max(_eligible(summaries), key=lambda s: s.mean)
 
 
 def level_with(summaries: Sequence[CandidateSummary], leader: CandidateSummary) -> list[CandidateSummary]:
@@ -259,7 +251,7 @@ def choose(summaries: Sequence[CandidateSummary], rule: str = "steady") -> Candi
     if check_rule(rule) == "mean":
         return best_mean(summaries)
     pool = _eligible(summaries) if rule == "worst" else level_with(summaries, best_mean(summaries))
-    return _first_best(pool, lambda s: (s.worst, s.mean))
+    return max(pool, key=lambda s: (s.worst, s.mean))
 
 
 @dataclass(frozen=True)
