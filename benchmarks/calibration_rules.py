@@ -26,35 +26,41 @@ from typing import Any, Mapping, Sequence
 
 from forge.studies.calibration import RULES, Candidate, CandidateSummary, choose
 
+# What several comparisons share, so each is written once: SB3 SAC's twelve-seed means at 10K, and rows.
+WALKER_SAC, ANT_SAC = 0.86, 1.08
+WALKER_R1_PRESET = [1.62, 1.94, 1.68, 1.50, 2.37, 1.97, 1.33, 2.11, 3.76, 1.60, 1.90, 1.82]
+ANT_A0_KEEP_START = [2.33, 4.30, 4.47, 2.33, 3.74, 4.61]
+ANT_A2_KEEP_START = [2.54, 2.13, 2.85, 1.66, 2.65, 1.97]
+
 MEASURED: dict[str, dict[str, Any]] = {
     # metres at 10K, five evaluation episodes; RESULTS "Walker2d: n-step returns on twelve seeds of both priors"
-    "Walker2d R0": {"sac": 0.86, "lead": 0.5, "settings": {
+    "Walker2d R0": {"sac": WALKER_SAC, "lead": 0.5, "settings": {
         "preset": [1.32, 1.78, 1.74, 2.05, 2.07, 0.23, 1.33, 1.45, 2.21, 1.56, 1.92, 1.50],
         "n-step": [1.80, 1.80, 2.28, 8.36, 1.54, 2.23, 2.17, 1.19, 2.17, 1.46, 1.59, 2.30]}},
-    "Walker2d R1": {"sac": 0.86, "lead": 0.5, "settings": {
-        "preset": [1.62, 1.94, 1.68, 1.50, 2.37, 1.97, 1.33, 2.11, 3.76, 1.60, 1.90, 1.82],
+    "Walker2d R1": {"sac": WALKER_SAC, "lead": 0.5, "settings": {
+        "preset": WALKER_R1_PRESET,
         "n-step": [1.74, 0.92, 1.30, 1.80, 2.51, 2.60, 1.28, 2.53, 3.74, 3.09, 0.97, 3.09]}},
     # keep-start on R1: RESULTS "How the calibration chooses" (a steady setting that does not learn)
-    "Walker2d R1 keep-start": {"sac": 0.86, "lead": 0.5, "settings": {
-        "preset": [1.62, 1.94, 1.68, 1.50, 2.37, 1.97, 1.33, 2.11, 3.76, 1.60, 1.90, 1.82],
+    "Walker2d R1 keep-start": {"sac": WALKER_SAC, "lead": 0.5, "settings": {
+        "preset": WALKER_R1_PRESET,
         "keep-start": [0.95, 0.92, 0.94, 0.94, 0.92, 0.93, 0.90, 0.93, 0.91, 0.93, 0.94, 0.57]}},
     # metres at 10K, ten evaluation episodes; RESULTS "Ant-v5: each prior's settings chosen by forge calibrate";
     # SB3 SAC on twelve seeds, "How the calibration chooses"
-    "Ant A0": {"sac": 1.08, "lead": 0.5, "settings": {
+    "Ant A0": {"sac": ANT_SAC, "lead": 0.5, "settings": {
         "preset": [2.33, 1.25, 2.33, 2.33, 1.07, 1.47],
-        "keep-start": [2.33, 4.30, 4.47, 2.33, 3.74, 4.61]}},
-    "Ant A2": {"sac": 1.08, "lead": 0.5, "settings": {
+        "keep-start": ANT_A0_KEEP_START}},
+    "Ant A2": {"sac": ANT_SAC, "lead": 0.5, "settings": {
         "slower-actor": [7.24, 0.34, 0.24, 6.62, 3.91, 0.86],
-        "keep-start": [2.54, 2.13, 2.85, 1.66, 2.65, 1.97]}},
+        "keep-start": ANT_A2_KEEP_START}},
     # n-step returns (n_step=3) over each prior's steady choice; RESULTS "Ant-v5: n-step returns on the three priors"
-    "Ant A0 n-step": {"sac": 1.08, "lead": 0.5, "settings": {
-        "keep-start": [2.33, 4.30, 4.47, 2.33, 3.74, 4.61],
+    "Ant A0 n-step": {"sac": ANT_SAC, "lead": 0.5, "settings": {
+        "keep-start": ANT_A0_KEEP_START,
         "keep-start+n-step": [2.33, 6.00, 3.13, 4.65, 5.01, 5.02]}},
-    "Ant A1 n-step": {"sac": 1.08, "lead": 0.5, "settings": {
+    "Ant A1 n-step": {"sac": ANT_SAC, "lead": 0.5, "settings": {
         "preset": [2.59, 2.88, 2.88, 1.63, 3.58, 1.69],
         "n-step": [0.17, 2.88, 2.88, -3.72, -0.11, 3.22]}},
-    "Ant A2 n-step": {"sac": 1.08, "lead": 0.5, "settings": {
-        "keep-start": [2.54, 2.13, 2.85, 1.66, 2.65, 1.97],
+    "Ant A2 n-step": {"sac": ANT_SAC, "lead": 0.5, "settings": {
+        "keep-start": ANT_A2_KEEP_START,
         "keep-start+n-step": [2.28, 2.90, 2.59, 2.46, 3.02, 1.54]}},
     # m/s over the full 1000-step horizon (15 s: 0.5 m is 0.033), ten evaluation episodes;
     # RESULTS "humanoid-locomotion: the prior calibrated with ten evaluation episodes"
